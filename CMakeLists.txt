@@ -1,0 +1,66 @@
+cmake_minimum_required(VERSION 3.28)
+project(lagrain LANGUAGES CXX)
+
+# C++20 named modules: clang 19 + clang-scan-deps + Ninja (see README, "Building").
+set(CMAKE_CXX_STANDARD 20)
+set(CMAKE_CXX_STANDARD_REQUIRED ON)
+set(CMAKE_CXX_EXTENSIONS OFF)
+set(CMAKE_CXX_SCAN_FOR_MODULES ON)
+if(NOT CMAKE_BUILD_TYPE)
+  set(CMAKE_BUILD_TYPE Release)
+endif()
+
+option(LAGRAIN_SANITIZE "Build with ASan and UBSan" OFF)
+if(LAGRAIN_SANITIZE)
+  add_compile_options(-fsanitize=address,undefined -fno-omit-frame-pointer -fno-sanitize-recover=undefined)
+  add_link_options(-fsanitize=address,undefined)
+endif()
+
+find_package(PkgConfig REQUIRED)
+find_package(Eigen3 3.4 REQUIRED NO_MODULE)
+find_package(OpenMP REQUIRED COMPONENTS CXX)
+find_package(fmt REQUIRED)
+find_package(PNG REQUIRED)
+find_package(tomlplusplus REQUIRED)
+find_package(CLI11 REQUIRED)
+find_package(Catch2 REQUIRED)
+pkg_check_modules(osmesa REQUIRED IMPORTED_TARGET osmesa)
+# SuiteSparse 5 ships no CMake config.
+find_path(CHOLMOD_INCLUDE_DIR cholmod.h PATH_SUFFIXES suitesparse REQUIRED)
+find_library(CHOLMOD_LIBRARY cholmod REQUIRED)
+find_library(SUITESPARSECONFIG_LIBRARY suitesparseconfig REQUIRED)
+
+# The data flow, one module each: scene -> geometry -> energies -> (linalg) -> assembly
+# -> continuation -> output / render.
+add_library(lagrain_core STATIC)
+target_sources(lagrain_core PUBLIC FILE_SET CXX_MODULES BASE_DIRS modules FILES
+  modules/scene/scene.cppm
+  modules/geometry/geometry.cppm
+  modules/energies/energies.cppm
+  modules/linalg/linalg.cppm
+  modules/assembly/assembly.cppm
+  modules/continuation/continuation.cppm
+  modules/output/output.cppm
+  modules/render/render.cppm
+)
+# Module implementation units (module lagrain.X;) beside their interfaces.
+file(GLOB LAGRAIN_IMPL CONFIGURE_DEPENDS modules/*/*.cpp)
+target_sources(lagrain_core PRIVATE ${LAGRAIN_IMPL})
+target_include_directories(lagrain_core PRIVATE ${CHOLMOD_INCLUDE_DIR})
+target_link_libraries(lagrain_core PUBLIC
+  Eigen3::Eigen OpenMP::OpenMP_CXX fmt::fmt PNG::PNG tomlplusplus::tomlplusplus PkgConfig::osmesa
+  ${CHOLMOD_LIBRARY} ${SUITESPARSECONFIG_LIBRARY})
+target_compile_options(lagrain_core PRIVATE -Wall -Wextra)
+
+add_executable(lagrain tools/lagrain.cpp)
+target_link_libraries(lagrain PRIVATE lagrain_core CLI11::CLI11)
+
+enable_testing()
+include(Catch)
+file(GLOB LAGRAIN_TESTS CONFIGURE_DEPENDS tests/test_*.cpp)
+add_executable(lagrain_tests tests/main.cpp ${LAGRAIN_TESTS})
+target_link_libraries(lagrain_tests PRIVATE lagrain_core Catch2::Catch2)
+target_compile_definitions(lagrain_tests PRIVATE LAGRAIN_SOURCE_DIR="${CMAKE_SOURCE_DIR}"
+  LAGRAIN_BINARY="$<TARGET_FILE:lagrain>")
+add_dependencies(lagrain_tests lagrain)
+catch_discover_tests(lagrain_tests WORKING_DIRECTORY ${CMAKE_BINARY_DIR})

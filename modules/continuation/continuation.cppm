@@ -1,0 +1,2 @@
+module;
+export module lagrain.continuation;

@@ -1,0 +1,32 @@
+// lagrain.geometry — the reference packing: grain centres and radii, the interacting pairs
+// (found in O(n) with a cell grid) and the grain selections that constraints and loads name.
+module;
+#include <cstddef>
+#include <filesystem>
+#include <vector>
+export module lagrain.geometry;
+import lagrain.scene;
+
+export namespace lagrain::geometry {
+
+struct Grain {
+  double x = 0.0, y = 0.0, radius = 0.0;  // reference centre G_k and radius r_k
+};
+
+struct Pair {
+  int i = 0, j = 0;                       // i < j
+};
+
+// Grains of the lattice (ids j*nx+i) or of the packing file (ids in row order).
+// Throws scene::SceneError naming the file and row on a bad packing file.
+std::vector<Grain> build_grains(const scene::GrainsOptions& options);
+
+// Pairs i<j with |G_j-G_i| <= (r_i+r_j)(1+tolerance), sorted by (i, j). Cell grid: O(n).
+std::vector<Pair> find_pairs(const std::vector<Grain>& grains, double contact_tolerance);
+
+// Ids of the selected grains, ascending. Throws scene::SceneError (naming the selection's line)
+// when the selection is empty or names an id that does not exist.
+std::vector<int> select(const std::vector<Grain>& grains, const scene::Selection& selection,
+                        const std::filesystem::path& scene_file);
+
+}  // namespace lagrain::geometry

@@ -1,0 +1,108 @@
+// lagrain.scene — a TOML scene file turned into validated plain data.
+// First step of the data flow: nothing here knows about grains, energies or solvers; it only
+// knows which keys exist, their types, their defaults and their ranges.
+module;
+#include <array>
+#include <cstdint>
+#include <filesystem>
+#include <optional>
+#include <stdexcept>
+#include <string>
+#include <vector>
+export module lagrain.scene;
+
+export namespace lagrain::scene {
+
+// Every problem with a scene is reported as one line: "FILE:LINE: key 'K': what is wrong".
+class SceneError : public std::runtime_error {
+ public:
+  using std::runtime_error::runtime_error;
+};
+
+enum class Lattice { square, hexagonal, file };
+
+struct GrainsOptions {
+  Lattice lattice = Lattice::square;
+  int nx = 10;                      // grains per row
+  int ny = 1;                       // rows
+  double radius = 0.5;              // touching grains: spacing 2*radius
+  std::filesystem::path file;       // lattice = "file": absolute (resolved against the scene's folder)
+  double contact_tolerance = 1e-6;  // relative gap still counted as an interaction
+};
+
+struct Scatter {
+  bool a = false, b = false, c = false;  // which constants are scattered
+  double amplitude = 0.0;                // factor uniform in [1-amplitude, 1+amplitude]
+  std::uint64_t seed = 1;
+};
+
+struct InteractionOptions {
+  double a = 1.0;  // stretching stiffness
+  double b = 0.1;  // bending stiffness
+  double c = 0.5;  // sliding stiffness
+  Scatter scatter;
+};
+
+enum class SelectKind { bottom, top, left, right, all, ids, box };
+
+struct Selection {
+  SelectKind kind = SelectKind::all;
+  std::vector<long> ids;                 // kind = ids
+  std::array<double, 4> box{};           // kind = box: xmin, ymin, xmax, ymax
+  int line = 0;                          // source line of the table, for error messages
+};
+
+// A [[constraint]]: each named component is prescribed as value * lambda; unnamed stay free.
+struct Constraint {
+  Selection select;
+  std::optional<double> ux, uy, rotation;
+};
+
+// A [[load]]: forces and moment per unit lambda on every selected grain.
+struct Load {
+  Selection select;
+  double fx = 0.0, fy = 0.0, moment = 0.0;
+};
+
+enum class Method { riks, newton };
+enum class Branch { switch_branch, stay };
+
+struct PathOptions {
+  Method method = Method::riks;
+  double lambda_end = 1.0;      // stop when lambda reaches it
+  double step = 0.05;           // initial arc length (newton: the lambda increment)
+  int max_steps = 400;          // converged steps at most
+  double tolerance = 1e-10;     // relative residual, see README "Convergence"
+  int max_iterations = 25;      // Newton/Riks corrector iterations per step before a cut-back
+  int target_iterations = 5;    // the step grows when fewer are needed, shrinks when more
+  double min_step = 1e-9;       // relative to `step`: cut-backs stop here and the run fails
+  double max_step = 10.0;       // relative to `step`: growth stops here
+  Branch branch = Branch::switch_branch;  // at a simple bifurcation
+};
+
+enum class ColorField { energy, stretch, bend, slide, rotation };
+
+struct RenderOptions {
+  bool frames = true;           // one PNG per converged step
+  ColorField color = ColorField::energy;
+  int width = 1280;
+  int height = 720;
+};
+
+struct Scene {
+  std::filesystem::path file;   // the scene file itself
+  std::string title;
+  GrainsOptions grains;
+  InteractionOptions interactions;
+  std::vector<Constraint> constraints;
+  std::vector<Load> loads;
+  PathOptions path;
+  RenderOptions render;
+};
+
+// Reads and validates a scene; throws SceneError naming file, line and key.
+Scene load_scene(const std::filesystem::path& file);
+// The same from text already in memory (`file` is used for messages and relative paths).
+Scene parse_scene(const std::string& text, const std::filesystem::path& file);
+
+}  // namespace lagrain::scene
