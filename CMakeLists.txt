@@ -42,6 +42,7 @@ target_sources(lagrain_core PUBLIC FILE_SET CXX_MODULES BASE_DIRS modules FILES
   modules/continuation/continuation.cppm
   modules/output/output.cppm
   modules/render/render.cppm
+  modules/app/app.cppm
 )
 # Module implementation units (module lagrain.X;) beside their interfaces.
 file(GLOB LAGRAIN_IMPL CONFIGURE_DEPENDS modules/*/*.cpp)
@@ -59,6 +60,7 @@ enable_testing()
 include(Catch)
 file(GLOB LAGRAIN_TESTS CONFIGURE_DEPENDS tests/test_*.cpp)
 add_executable(lagrain_tests tests/main.cpp ${LAGRAIN_TESTS})
+target_sources(lagrain_tests PRIVATE FILE_SET CXX_MODULES BASE_DIRS tests FILES tests/support.cppm)
 target_link_libraries(lagrain_tests PRIVATE lagrain_core Catch2::Catch2)
 target_compile_definitions(lagrain_tests PRIVATE LAGRAIN_SOURCE_DIR="${CMAKE_SOURCE_DIR}"
   LAGRAIN_BINARY="$<TARGET_FILE:lagrain>")

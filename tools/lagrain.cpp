@@ -1,1 +1,34 @@
-int main() { return 0; }
+// lagrain — the command line.
+//   lagrain run SCENE.toml --out DIR [--no-frames]   trace the equilibrium path, write DIR
+//   lagrain bench                                     timings per Newton iteration (see README)
+// Exit status: 0 path reached lambda_end; 1 the solve stopped early (converged steps kept);
+// 2 invalid scene or command line (nothing written).
+#include <CLI/CLI.hpp>
+#include <string>
+import lagrain.app;
+
+using namespace lagrain;
+
+int main(int argc, char** argv) {
+  // 1. Parse the command line.
+  CLI::App cli{"lagrain: equilibrium paths of cohesive granular membranes (rigid rotating discs)"};
+  cli.require_subcommand(1);
+  auto* run = cli.add_subcommand("run", "trace the equilibrium path of a scene and write the run folder");
+  std::string scene_file, out_dir;
+  bool no_frames = false;
+  run->add_option("scene", scene_file, "scene file (TOML)")->required();
+  run->add_option("--out", out_dir, "run folder to write")->required();
+  run->add_flag("--no-frames", no_frames, "do not render PNG frames");
+  auto* bench = cli.add_subcommand("bench", "time assembly, factorisation and solve per Newton iteration");
+  std::vector<int> sizes;
+  int repeats = 5;
+  bench->add_option("--sizes", sizes, "square membranes of these side lengths (default 10 100 316)");
+  bench->add_option("--repeats", repeats, "iterations timed per size (median reported)");
+  try {
+    cli.parse(argc, argv);
+  } catch (const CLI::ParseError& e) {
+    return cli.exit(e) == 0 ? 0 : 2;
+  }
+  if (*bench) return app::bench(sizes, repeats);
+  return app::run(scene_file, out_dir, no_frames);
+}

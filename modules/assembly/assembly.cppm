@@ -1,2 +1,83 @@
+// lagrain.assembly — from a scene to the discrete problem, and its numeric assembly.
+// Model: grains, pairs with their constants, the free/prescribed split of the 3n components and
+// the loads. Assembler: the sparsity of K_ff built once; residual, K_ff, dr/dlambda = K_fp ubar - f
+// and reactions assembled in parallel over colours of pairs that share no grain (race-free and
+// bitwise independent of the thread count), with no allocation per call.
 module;
+#include <array>
+#include <cstdint>
+#include <string>
+#include <vector>
 export module lagrain.assembly;
+import lagrain.scene;
+import lagrain.geometry;
+import lagrain.energies;
+import lagrain.linalg;
+
+export namespace lagrain::assembly {
+
+// Component c of grain k is unknown 3k + c.
+enum Component : int { x = 0, y = 1, rotation = 2 };
+inline constexpr const char* component_name(int c) { return c == 0 ? "x" : c == 1 ? "y" : "rotation"; }
+
+struct Model {
+  std::vector<geometry::Grain> grains;
+  std::vector<geometry::Pair> pairs;
+  std::vector<energies::PairGeometry> geometry;    // per pair
+  std::vector<energies::PairConstants> constants;  // per pair, after scatter
+  std::vector<int> free_index;       // per unknown: its index among the free ones, or -1
+  std::vector<int> free_dofs;        // free index -> unknown
+  std::vector<int> prescribed_dofs;  // prescribed unknowns, ascending
+  std::vector<double> ubar;          // per prescribed unknown: u_p = lambda * ubar
+  std::vector<double> load;          // per unknown: external load per unit lambda
+  double length_scale = 1;           // mean radius: weighs rotations in norms
+  double force_scale = 1;            // 1e-3 max(a, c, b/r^2) r: the force of a strain of r/1000,
+                                     // the floor of the convergence test's reference
+  int dofs() const { return static_cast<int>(free_index.size()); }
+  int free() const { return static_cast<int>(free_dofs.size()); }
+  bool loaded() const;               // any non-zero load
+};
+
+// Builds the model a scene describes; throws scene::SceneError for contradictory or empty input.
+Model build_model(const scene::Scene& scene);
+
+// Everything one evaluation at (u, lambda) produces.
+struct Evaluation {
+  double stretch = 0, bend = 0, slide = 0;  // energy parts
+  std::vector<double> residual;    // r_f = dE/du_f - lambda f_f
+  std::vector<double> dr_dlambda;  // K_fp ubar - f_f (with the matrix only)
+  std::vector<double> reactions;   // s_p = dE/du_p, per prescribed unknown
+  double reaction = 0;             // R = sum_p s_p ubar_p
+  double residual_norm = 0, reference_norm = 0;  // |r_f| and max(|s_p|, |lambda f|, force_scale)
+  double energy() const { return stretch + bend + slide; }
+  double relative_residual() const { return residual_norm / reference_norm; }
+};
+
+class Assembler {
+ public:
+  explicit Assembler(const Model& model);
+  // u: all 3n unknowns (prescribed ones already set to lambda * ubar). With want_matrix, also
+  // assembles K_ff into matrix() and dr_dlambda.
+  void evaluate(const std::vector<double>& u, double lambda, bool want_matrix, Evaluation& out);
+  const linalg::SymmetricMatrix& matrix() const { return matrix_; }
+  const Model& model() const { return model_; }
+  int colours() const { return static_cast<int>(colour_start_.size()) - 1; }
+  // Per-pair energies of the last evaluation (for colouring and output).
+  const std::vector<energies::PairEnergy>& pair_energies() const { return pair_energy_; }
+
+ private:
+  const Model& model_;
+  linalg::SymmetricMatrix matrix_;
+  std::vector<int> order_;               // pairs sorted by colour
+  std::vector<int> colour_start_;        // order_[colour_start_[c] .. colour_start_[c+1]) share no grain
+  std::vector<std::array<int, 21>> slot_;  // per pair: value index of each upper local entry, or -1
+  std::vector<energies::PairEnergy> pair_energy_;
+  std::vector<double> force_;            // dE/du on all unknowns
+  std::vector<double> ubar_full_;        // ubar on all unknowns (0 on free ones)
+  std::vector<double> kfp_ubar_;         // K_fp ubar on all unknowns
+};
+
+// The prescribed unknowns at lambda: u_p = lambda * ubar_p, written into u.
+void apply_prescribed(const Model& model, double lambda, std::vector<double>& u);
+
+}  // namespace lagrain::assembly

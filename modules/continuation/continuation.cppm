@@ -1,2 +1,80 @@
+// lagrain.continuation — the equilibrium path: Riks arc length (Newton tangent predictor, corrector
+// in the hyperplane normal to the predictor) and plain load control for comparison. Every
+// converged step is handed to an observer as it is found, so a failure loses nothing.
 module;
+#include <functional>
+#include <string>
+#include <vector>
 export module lagrain.continuation;
+import lagrain.scene;
+import lagrain.assembly;
+import lagrain.linalg;
+
+export namespace lagrain::continuation {
+
+enum class Event { none, limit, bifurcation, failure };
+const char* event_name(Event e);
+
+// One converged equilibrium.
+struct Step {
+  int step = 0;
+  double lambda = 0;
+  double stretch = 0, bend = 0, slide = 0;  // energy parts
+  double reaction = 0;                      // R = sum_p s_p ubar_p
+  int iterations = 0;                       // corrector iterations (linear solves) of this step
+  double residual = 0;                      // relative residual |r_f| / max(|s_p|, |lambda f|, tiny)
+  int negative_eigenvalues = 0;             // inertia of K_ff (-1: singular)
+  Event event = Event::none;
+  double arc_length = 0;                    // cumulative, in the scaled norm (see README)
+  double dlambda_ds = 0;                    // lambda component of the unit tangent
+  std::vector<double> history;              // relative residual before each iteration, then the last
+  std::vector<double> u;                    // all 3n unknowns: (ux, uy, rotation) per grain
+  double energy() const { return stretch + bend + slide; }
+};
+
+enum class Termination {
+  not_run,        // trace was not called
+  reached_end,    // lambda reached lambda_end
+  no_convergence, // cut-backs reached min_step
+  step_limit,     // max_steps converged steps without reaching lambda_end
+  singular,       // K_ff singular where a solve was needed (unconstrained motion)
+  stopped,        // the observer asked to stop (e.g. SIGINT)
+};
+const char* termination_name(Termination t);
+
+struct CriticalPoint {
+  int step = 0;
+  double lambda = 0;
+  Event type = Event::none;
+  std::string branch;  // "followed" | "stayed" | "switched"
+};
+
+// Ceres-style summary: what was asked, what was done, why it ended; prints itself.
+struct Summary {
+  std::string method = "none";
+  int grains = 0, pairs = 0, unknowns = 0, free = 0, colours = 0;
+  double lambda_end = 0, tolerance = 0, initial_step = 0;
+  Termination termination = Termination::not_run;
+  std::string message = "trace was not called";
+  int steps = 0;              // converged steps after the reference state
+  int iterations = 0;         // all corrector iterations, including failed attempts
+  int cutbacks = 0;
+  double final_lambda = 0;
+  std::vector<CriticalPoint> critical;
+  double assemble_seconds = 0, factorize_seconds = 0, solve_seconds = 0, analyze_seconds = 0,
+         total_seconds = 0;
+  int factorizations = 0, solves = 0;
+  double factor_nonzeros = 0;
+  std::string ordering;
+  bool ok() const { return termination == Termination::reached_end; }
+  std::string brief() const;  // one line
+  std::string full() const;   // a table of sizes, counts, times, and the termination
+};
+
+// Called with each converged step, in order, starting with step 0 (the reference state).
+// Returning false stops the path after that step.
+using Observer = std::function<bool(const Step&)>;
+
+Summary trace(const assembly::Model& model, const scene::PathOptions& options, const Observer& observer);
+
+}  // namespace lagrain::continuation

@@ -1,2 +1,229 @@
+// lagrain.linalg — the only module that sees Eigen and CHOLMOD. It exports a symmetric sparse
+// matrix in plain arrays, a sparse solver that analyses a pattern once and refactorises it, and a
+// dense eigen-solver for small checks. Everything else works with std::vector<double>.
 module;
+#include <cholmod.h>
+#include <Eigen/Dense>
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <cstddef>
+#include <stdexcept>
+#include <string>
+#include <vector>
 export module lagrain.linalg;
+
+export namespace lagrain::linalg {
+
+// Upper triangle of a symmetric matrix in compressed columns, rows sorted within each column.
+struct SymmetricMatrix {
+  int n = 0;
+  std::vector<int> colptr;    // n + 1
+  std::vector<int> rowind;    // row of each stored entry (row <= column)
+  std::vector<double> values;
+
+  // y = A x using both triangles.
+  void multiply(const double* x, double* y) const;
+};
+
+enum class Backend {
+  supernodal,  // CHOLMOD supernodal LL^T; an LDL^T on failure (indefinite K)
+  simplicial,  // CHOLMOD simplicial LDL^T always
+};
+
+struct SolverOptions {
+  Backend backend = Backend::supernodal;  // fastest measured on 2D packings (see README)
+};
+
+enum class FactorStatus {
+  positive_definite,  // Cholesky succeeded: inertia (0, 0, n)
+  indefinite,         // LDL^T succeeded with negative pivots: inertia from D (Sylvester)
+  singular,           // a zero pivot: K is singular to working precision
+};
+
+struct SolverStats {
+  double analyze_seconds = 0, factorize_seconds = 0, solve_seconds = 0;
+  int analyses = 0, factorizations = 0, solves = 0;
+  double factor_nonzeros = 0;   // of the last factor
+  std::string ordering;         // fill-reducing ordering CHOLMOD chose
+};
+
+// A sparse symmetric solver: one symbolic analysis per pattern, a numeric factorisation per call.
+class SparseSolver {
+ public:
+  explicit SparseSolver(SolverOptions options = {});
+  ~SparseSolver();
+  SparseSolver(const SparseSolver&) = delete;
+  SparseSolver& operator=(const SparseSolver&) = delete;
+
+  // Factorises A (the pattern must stay the one of the first call). Never throws on numerics.
+  FactorStatus factorize(const SymmetricMatrix& A);
+  // Number of negative eigenvalues of the last factorised matrix (-1 when singular).
+  int negative_eigenvalues() const { return negative_; }
+  // Solves A x = b with the last factorisation; x and b may not alias.
+  void solve(const std::vector<double>& b, std::vector<double>& x);
+  const SolverStats& stats() const { return stats_; }
+
+ private:
+  cholmod_factor* analyze(const SymmetricMatrix& A, int supernodal);
+  cholmod_sparse view(const SymmetricMatrix& A) const;
+  SolverOptions options_;
+  cholmod_common common_{};
+  cholmod_factor* cholesky_ = nullptr;  // supernodal LL^T
+  cholmod_factor* ldlt_ = nullptr;      // simplicial LDL^T, analysed only when first needed
+  cholmod_factor* active_ = nullptr;
+  cholmod_dense *x_ = nullptr, *y_ = nullptr, *e_ = nullptr;  // reused solve workspace
+  int negative_ = -1;
+  SolverStats stats_;
+};
+
+// All eigenvalues of a (small) symmetric matrix, ascending; a dense check for tests.
+std::vector<double> dense_eigenvalues(const SymmetricMatrix& A);
+
+// Small dense helpers on std::vector<double>.
+double dot(const std::vector<double>& a, const std::vector<double>& b);
+double norm(const std::vector<double>& a);
+
+}  // namespace lagrain::linalg
+
+namespace lagrain::linalg {
+
+namespace {
+double seconds_since(std::chrono::steady_clock::time_point t0) {
+  return std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+}
+}  // namespace
+
+void SymmetricMatrix::multiply(const double* x, double* y) const {
+  std::fill(y, y + n, 0.0);
+  for (int j = 0; j < n; ++j)
+    for (int p = colptr[j]; p < colptr[j + 1]; ++p) {
+      const int i = rowind[p];
+      y[i] += values[p] * x[j];
+      if (i != j) y[j] += values[p] * x[i];
+    }
+}
+
+SparseSolver::SparseSolver(SolverOptions options) : options_(options) {
+  cholmod_start(&common_);
+  common_.print = 0;  // numerics report through FactorStatus, not stdout
+  common_.quick_return_if_not_posdef = 1;  // an indefinite K goes on to LDL^T at once
+}
+
+SparseSolver::~SparseSolver() {
+  cholmod_free_factor(&cholesky_, &common_);
+  cholmod_free_factor(&ldlt_, &common_);
+  cholmod_free_dense(&x_, &common_);
+  cholmod_free_dense(&y_, &common_);
+  cholmod_free_dense(&e_, &common_);
+  cholmod_finish(&common_);
+}
+
+cholmod_sparse SparseSolver::view(const SymmetricMatrix& A) const {
+  cholmod_sparse s{};
+  s.nrow = s.ncol = static_cast<std::size_t>(A.n);
+  s.nzmax = A.values.size();
+  s.p = const_cast<int*>(A.colptr.data());
+  s.i = const_cast<int*>(A.rowind.data());
+  s.x = const_cast<double*>(A.values.data());
+  s.stype = 1;  // upper triangle stored
+  s.itype = CHOLMOD_INT;
+  s.xtype = CHOLMOD_REAL;
+  s.dtype = CHOLMOD_DOUBLE;
+  s.sorted = 1;
+  s.packed = 1;
+  return s;
+}
+
+cholmod_factor* SparseSolver::analyze(const SymmetricMatrix& A, int supernodal) {
+  const auto t0 = std::chrono::steady_clock::now();
+  cholmod_sparse s = view(A);
+  common_.supernodal = supernodal;
+  cholmod_factor* L = cholmod_analyze(&s, &common_);
+  if (!L) throw std::runtime_error("CHOLMOD analysis failed (status " + std::to_string(common_.status) + ")");
+  stats_.analyze_seconds += seconds_since(t0);
+  ++stats_.analyses;
+  static const char* names[] = {"natural", "given", "AMD", "METIS", "NESDIS", "COLAMD", "postordered"};
+  stats_.ordering = L->ordering >= 0 && L->ordering <= 6 ? names[L->ordering] : "other";
+  return L;
+}
+
+FactorStatus SparseSolver::factorize(const SymmetricMatrix& A) {
+  cholmod_sparse s = view(A);
+  const auto t0 = std::chrono::steady_clock::now();
+  ++stats_.factorizations;
+  if (options_.backend == Backend::supernodal) {
+    if (!cholesky_) cholesky_ = analyze(A, CHOLMOD_SUPERNODAL);
+    const auto t1 = std::chrono::steady_clock::now();
+    common_.final_ll = 1;
+    cholmod_factorize(&s, cholesky_, &common_);
+    if (common_.status == CHOLMOD_OK && cholesky_->minor == cholesky_->n) {
+      stats_.factorize_seconds += seconds_since(t1);
+      stats_.factor_nonzeros = common_.lnz;
+      active_ = cholesky_;
+      negative_ = 0;
+      return FactorStatus::positive_definite;
+    }
+  }
+  // Not positive definite (or asked for): LDL^T without pivoting; D's signs give the inertia.
+  if (!ldlt_) ldlt_ = analyze(A, CHOLMOD_SIMPLICIAL);
+  const auto t1 = std::chrono::steady_clock::now();
+  common_.final_ll = 0;
+  cholmod_factorize(&s, ldlt_, &common_);
+  stats_.factorize_seconds += seconds_since(t1);
+  (void)t0;
+  stats_.factor_nonzeros = common_.lnz;
+  active_ = ldlt_;
+  const int* Lp = static_cast<const int*>(ldlt_->p);
+  const double* Lx = static_cast<const double*>(ldlt_->x);
+  int negative = 0;
+  bool zero = ldlt_->minor < ldlt_->n;
+  double dmax = 0;
+  for (std::size_t j = 0; j < ldlt_->n; ++j) dmax = std::max(dmax, std::abs(Lx[Lp[j]]));
+  for (std::size_t j = 0; j < ldlt_->n && !zero; ++j) {
+    const double d = Lx[Lp[j]];  // simplicial LDL^T keeps D on L's diagonal
+    if (!std::isfinite(d) || std::abs(d) <= 1e-300 || std::abs(d) <= dmax * 1e-15) zero = true;
+    if (d < 0) ++negative;
+  }
+  if (zero) {
+    negative_ = -1;
+    return FactorStatus::singular;
+  }
+  negative_ = negative;
+  return negative == 0 ? FactorStatus::positive_definite : FactorStatus::indefinite;
+}
+
+void SparseSolver::solve(const std::vector<double>& b, std::vector<double>& x) {
+  if (!active_) throw std::logic_error("SparseSolver::solve before factorize");
+  const auto t0 = std::chrono::steady_clock::now();
+  cholmod_dense B{};
+  B.nrow = B.nzmax = B.d = b.size();
+  B.ncol = 1;
+  B.x = const_cast<double*>(b.data());
+  B.xtype = CHOLMOD_REAL;
+  B.dtype = CHOLMOD_DOUBLE;
+  cholmod_solve2(CHOLMOD_A, active_, &B, nullptr, &x_, nullptr, &y_, &e_, &common_);
+  const double* xs = static_cast<const double*>(x_->x);
+  x.assign(xs, xs + b.size());
+  stats_.solve_seconds += seconds_since(t0);
+  ++stats_.solves;
+}
+
+std::vector<double> dense_eigenvalues(const SymmetricMatrix& A) {
+  Eigen::MatrixXd M = Eigen::MatrixXd::Zero(A.n, A.n);
+  for (int j = 0; j < A.n; ++j)
+    for (int p = A.colptr[j]; p < A.colptr[j + 1]; ++p) M(A.rowind[p], j) = M(j, A.rowind[p]) = A.values[p];
+  Eigen::SelfAdjointEigenSolver<Eigen::MatrixXd> eig(M, Eigen::EigenvaluesOnly);
+  const Eigen::VectorXd& v = eig.eigenvalues();
+  return std::vector<double>(v.data(), v.data() + v.size());
+}
+
+double dot(const std::vector<double>& a, const std::vector<double>& b) {
+  double s = 0;
+  for (std::size_t k = 0; k < a.size(); ++k) s += a[k] * b[k];
+  return s;
+}
+
+double norm(const std::vector<double>& a) { return std::sqrt(dot(a, a)); }
+
+}  // namespace lagrain::linalg

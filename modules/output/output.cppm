@@ -1,2 +1,47 @@
+// lagrain.output — the run folder of the contract: model/, path.csv, states/, summary.txt.
+// Every file is written whole to a temporary name and renamed, so a killed run never leaves a
+// torn file; every double is written with 17 significant digits so it reads back exactly.
 module;
+#include <filesystem>
+#include <string>
+#include <vector>
 export module lagrain.output;
+import lagrain.assembly;
+import lagrain.continuation;
+
+export namespace lagrain::output {
+
+// Writes text to file atomically; throws std::runtime_error naming the path on any failure.
+void write_atomic(const std::filesystem::path& file, const std::string& text);
+
+// 17 significant digits: reads back to the same double.
+std::string number(double v);
+
+// "step-00012" and friends.
+std::string step_name(int step);
+
+class RunWriter {
+ public:
+  // Creates dir (and its model/, states/), removes states and frames of an earlier run there,
+  // and writes model/*.csv. Throws std::runtime_error naming the path on failure.
+  RunWriter(const std::filesystem::path& dir, const assembly::Model& model, const std::string& scene_text);
+  // Writes states/step-NNNNN.csv and rewrites path.csv with the new row.
+  void add(const continuation::Step& step);
+  // Writes summary.txt (the full summary).
+  void finish(const continuation::Summary& summary);
+  const std::filesystem::path& dir() const { return dir_; }
+
+ private:
+  std::filesystem::path dir_;
+  const assembly::Model& model_;
+  std::string path_csv_;
+};
+
+// A state as written in states/: current x, y and rotation per grain.
+struct State {
+  std::vector<double> x, y, rotation;
+};
+// Reads states/step-NNNNN.csv back (for rendering and checks); throws naming the file.
+State read_state(const std::filesystem::path& file);
+
+}  // namespace lagrain::output

@@ -1,0 +1,85 @@
+// lagrain.testing — scenes built in code and an equilibrium check that does not use the solver.
+module;
+#include <algorithm>
+#include <cmath>
+#include <optional>
+#include <string>
+#include <vector>
+export module lagrain.testing;
+import lagrain.scene;
+import lagrain.energies;
+import lagrain.assembly;
+
+export namespace lagrain::testing {
+
+// A scene with a rectangular lattice and no constraints yet.
+inline scene::Scene lattice(int nx, int ny, scene::Lattice kind = scene::Lattice::square, double radius = 0.5) {
+  scene::Scene s;
+  s.file = "in-code.toml";
+  s.grains.lattice = kind;
+  s.grains.nx = nx;
+  s.grains.ny = ny;
+  s.grains.radius = radius;
+  s.render.frames = false;
+  return s;
+}
+
+inline scene::Constraint constrain(scene::SelectKind kind, std::vector<long> ids, std::optional<double> ux,
+                                   std::optional<double> uy, std::optional<double> rotation) {
+  scene::Constraint c;
+  c.select.kind = kind;
+  c.select.ids = std::move(ids);
+  c.ux = ux;
+  c.uy = uy;
+  c.rotation = rotation;
+  return c;
+}
+
+struct Check {
+  double relative_residual = 0;            // |r_f| / max(|s_p|, |lambda f|, tiny), recomputed
+  double energy = 0, stretch = 0, bend = 0, slide = 0, reaction = 0;
+  double max_force = 0;                    // largest |dE/du| over all unknowns, free or not
+};
+
+// Re-evaluates a state (all 3n unknowns) from the pair law alone: forces summed pair by pair,
+// loads subtracted, the residual on free components, reactions on prescribed ones.
+inline Check check_state(const assembly::Model& m, const std::vector<double>& u, double lambda) {
+  std::vector<double> force(m.dofs(), 0.0);
+  Check c;
+  for (std::size_t p = 0; p < m.pairs.size(); ++p) {
+    const auto& pr = m.pairs[p];
+    const auto& gi = m.grains[pr.i];
+    const auto& gj = m.grains[pr.j];
+    const energies::PairState st{gj.x + u[3 * pr.j] - gi.x - u[3 * pr.i], gj.y + u[3 * pr.j + 1] - gi.y - u[3 * pr.i + 1],
+                                 u[3 * pr.i + 2], u[3 * pr.j + 2]};
+    energies::Vec6 g;
+    const auto e = energies::evaluate(m.geometry[p], m.constants[p], st, &g, nullptr);
+    c.stretch += e.stretch;
+    c.bend += e.bend;
+    c.slide += e.slide;
+    for (int a = 0; a < 3; ++a) {
+      force[3 * pr.i + a] += g[a];
+      force[3 * pr.j + a] += g[3 + a];
+    }
+  }
+  c.energy = c.stretch + c.bend + c.slide;
+  double rr = 0, ss = 0, ff = 0;
+  for (int d = 0; d < m.dofs(); ++d) {
+    c.max_force = std::max(c.max_force, std::abs(force[d]));
+    if (m.free_index[d] >= 0) {
+      const double r = force[d] - lambda * m.load[d];
+      rr += r * r;
+      ff += m.load[d] * m.load[d];
+    }
+  }
+  for (std::size_t q = 0; q < m.prescribed_dofs.size(); ++q) {
+    const double s = force[m.prescribed_dofs[q]];
+    ss += s * s;
+    c.reaction += s * m.ubar[q];
+  }
+  const double ref = std::max({std::sqrt(ss), std::abs(lambda) * std::sqrt(ff), m.force_scale});
+  c.relative_residual = std::sqrt(rr) / ref;
+  return c;
+}
+
+}  // namespace lagrain::testing
