@@ -110,6 +110,7 @@ TEST_CASE("PureBendingClosesAClampedChainIntoARing") {
     }
   }
   const auto& last = t.steps.back();
+  REQUIRE(t.steps.size() >= 8);  // a path, not one jump
   REQUIRE(last.lambda == 1.0);
   // The ring closes: the last centre comes back onto the first.
   const double xl = 2 * r * (n - 1) + last.u[3 * (n - 1)], yl = last.u[3 * (n - 1) + 1];

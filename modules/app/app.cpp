@@ -102,8 +102,12 @@ int bench(std::vector<int> sides, int repeats) {
     top.ux = 1.0;
     top.uy = top.rotation = 0.0;
     sc.constraints = {bottom, top};
+    using C = std::chrono::steady_clock;
+    const auto s0 = C::now();
     const auto model = assembly::build_model(sc);
+    const auto s1 = C::now();
     assembly::Assembler as(model);
+    const auto s2 = C::now();
     linalg::SparseSolver solver;
     assembly::Evaluation ev;
     std::vector<double> u(model.dofs(), 0.0), du, rhs;
@@ -115,9 +119,12 @@ int bench(std::vector<int> sides, int repeats) {
     for (std::size_t f = 0; f < rhs.size(); ++f) rhs[f] = -ev.residual[f];
     solver.solve(rhs, du);
     for (int f = 0; f < model.free(); ++f) u[model.free_dofs[f]] += du[f];
+    std::fprintf(stderr, "  setup of %zu grains: model %.3f s, pattern %.3f s, symbolic analysis %.3f s (%s)\n",
+                 model.grains.size(), std::chrono::duration<double>(s1 - s0).count(),
+                 std::chrono::duration<double>(s2 - s1).count(), solver.stats().analyze_seconds,
+                 solver.stats().ordering.c_str());
     std::vector<double> ta, tf, ts, ti;
     for (int r = 0; r < repeats; ++r) {
-      using C = std::chrono::steady_clock;
       const auto t0 = C::now();
       as.evaluate(u, 0.05, true, ev);
       const auto t1 = C::now();
