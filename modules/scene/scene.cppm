@@ -8,6 +8,7 @@ module;
 #include <optional>
 #include <stdexcept>
 #include <string>
+#include <string_view>
 #include <vector>
 export module lagrain.scene;
 
@@ -104,5 +105,8 @@ struct Scene {
 Scene load_scene(const std::filesystem::path& file);
 // The same from text already in memory (`file` is used for messages and relative paths).
 Scene parse_scene(const std::string& text, const std::filesystem::path& file);
+
+// The scene file's spelling of a selection kind ("bottom", "ids", ...), for later messages.
+std::string_view to_string(SelectKind kind);
 
 }  // namespace lagrain::scene
