@@ -196,6 +196,7 @@ TEST_CASE("UnknownKeySuggestsNearest") {
       {"[[constraint]]\nselect = 'all'\nuxx = 1", "test.toml:3: unknown key 'constraint[1].uxx' (did you mean 'ux'?)"},
       {"[interactions.scatter]\nseeed = 3", "test.toml:2: unknown key 'interactions.scatter.seeed' (did you mean 'seed'?)"},
       {"titel = 'x'", "test.toml:1: unknown key 'titel' (did you mean 'title'?)"},
+      {"[grains]\nny = 2\nzeta = 1\nalpha = 1", "test.toml:3: unknown key 'grains.zeta' (valid keys: lattice, nx, ny, radius, file, contact_tolerance)"},
   });
 }
 

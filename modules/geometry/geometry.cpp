@@ -173,7 +173,8 @@ std::vector<int> select(const std::vector<Grain>& grains, const scene::Selection
       break;
     }
   }
-  if (ids.empty()) throw SceneError(fmt::format("{}: selection '{}' selects no grain", where, scene::to_string(selection.kind)));
+  if (ids.empty())
+    throw SceneError(fmt::format("{}: selection '{}' selects no grain", where, scene::to_string(selection.kind)));
   return ids;
 }
 

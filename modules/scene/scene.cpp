@@ -50,6 +50,7 @@ Range between(double lo, double hi, bool lo_open = false, bool hi_open = false) 
   return {lo, hi, lo_open, hi_open};
 }
 
+// A scene-file spelling and the enum value it stands for.
 template <class E>
 struct Choice {
   std::string_view name;
@@ -127,22 +128,12 @@ class Value {
     return v;
   }
   std::int64_t integer(Range range) const {
-    const auto* i = node_->as_integer();
-    if (!i) wrong_type("an integer");
-    if (!range.contains(static_cast<double>(i->get())))
-      fail(fmt::format("must be an integer {}, got {}", range.text(), i->get()));
-    return i->get();
+    const std::int64_t i = as<std::int64_t>("an integer");
+    if (!range.contains(static_cast<double>(i))) fail(fmt::format("must be an integer {}, got {}", range.text(), i));
+    return i;
   }
-  bool boolean() const {
-    const auto* b = node_->as_boolean();
-    if (!b) wrong_type("a boolean");
-    return b->get();
-  }
-  std::string string() const {
-    const auto* s = node_->as_string();
-    if (!s) wrong_type("a string");
-    return s->get();
-  }
+  bool boolean() const { return as<bool>("a boolean"); }
+  std::string string() const { return as<std::string>("a string"); }
   template <class E, std::size_t N>
   E choice(const Choice<E> (&choices)[N]) const {
     const std::string s = string();
@@ -166,6 +157,12 @@ class Value {
   [[noreturn]] void wrong_type(std::string_view expected) const {
     fail(fmt::format("expected {}, got {}", expected, type_name(*node_)));
   }
+  template <class T>
+  const T& as(std::string_view expected) const {
+    const auto* v = node_->as<T>();
+    if (!v) wrong_type(expected);
+    return v->get();
+  }
   const toml::node* node_;
   std::string name_;
   std::string_view file_;
@@ -184,17 +181,21 @@ class Table {
     fail_at(file_, table_->source().begin.line, fmt::format("{}: {}", name_, what));
   }
 
+  // Reports the unknown key that comes first in the file, since tables iterate in key order.
   void allow(std::initializer_list<std::string_view> valid) const {
-    for (auto&& [key, node] : *table_) {
-      const std::string_view k = key.str();
-      if (std::ranges::find(valid, k) != valid.end()) continue;
-      const auto distance = [&](std::string_view v) { return edit_distance(k, v); };
-      const std::string_view nearest = std::ranges::min(valid, {}, distance);
-      const std::size_t d = distance(nearest);
-      const std::string hint = d <= 2 && d < k.size() ? fmt::format("did you mean '{}'?", nearest)
-                                                      : fmt::format("valid keys: {}", fmt::join(valid, ", "));
-      fail_at(file_, key.source().begin.line, fmt::format("unknown key '{}' ({})", qualified(k), hint));
-    }
+    const toml::key* unknown = nullptr;
+    for (auto&& [key, node] : *table_)
+      if (std::ranges::find(valid, key.str()) == valid.end() &&
+          (!unknown || key.source().begin.line < unknown->source().begin.line))
+        unknown = &key;
+    if (!unknown) return;
+    const std::string_view k = unknown->str();
+    const auto distance = [&](std::string_view v) { return edit_distance(k, v); };
+    const std::string_view nearest = std::ranges::min(valid, {}, distance);
+    const std::size_t d = distance(nearest);
+    const std::string hint = d <= 2 && d < k.size() ? fmt::format("did you mean '{}'?", nearest)
+                                                    : fmt::format("valid keys: {}", fmt::join(valid, ", "));
+    fail_at(file_, unknown->source().begin.line, fmt::format("unknown key '{}' ({})", qualified(k), hint));
   }
 
   std::optional<Value> get(std::string_view key) const {
@@ -339,7 +340,8 @@ Selection read_selection(const Table& t) {
 
 Constraint read_constraint(const Table& t) {
   t.allow({"select", "ids", "box", "ux", "uy", "rotation"});
-  Constraint c{read_selection(t)};
+  Constraint c;
+  c.select = read_selection(t);
   t.read("ux", c.ux);
   t.read("uy", c.uy);
   t.read("rotation", c.rotation);
@@ -349,7 +351,8 @@ Constraint read_constraint(const Table& t) {
 
 Load read_load(const Table& t) {
   t.allow({"select", "ids", "box", "fx", "fy", "moment"});
-  Load l{read_selection(t)};
+  Load l;
+  l.select = read_selection(t);
   t.read("fx", l.fx);
   t.read("fy", l.fy);
   t.read("moment", l.moment);
