@@ -296,7 +296,7 @@ class Tracer {
           (wdot(sub(x, x0), sub(x, x0)) + psi2_ * (x.lambda - x0.lambda) * (x.lambda - x0.lambda)) / s0_);
       if (!record(x, its, std::move(hist), event, advanced, t1.lambda))
         return finish(t0, Termination::stopped, fmt::format("stopped at lambda = {:.17g}", x.lambda));
-      if (last) return finish(t0, Termination::reached_end, "reached lambda_end");
+      if (last) return finish(t0, Termination::reached_end, fmt::format("the path reached lambda_end = {:.17g}", o_.lambda_end));
       ds *= std::clamp(std::sqrt(double(o_.target_iterations) / std::max(its, 1)), 0.5, 2.0);
       ds = std::clamp(ds, o_.min_step * o_.step, o_.max_step * o_.step);
       x0 = std::move(x);
@@ -341,7 +341,7 @@ class Tracer {
       const Event event = negative_ != negative_prev ? Event::bifurcation : Event::none;
       if (!record(x, its, std::move(hist), event, std::abs(l1 - x0.lambda), dir))
         return finish(t0, Termination::stopped, fmt::format("stopped at lambda = {:.17g}", x.lambda));
-      if (last) return finish(t0, Termination::reached_end, "reached lambda_end");
+      if (last) return finish(t0, Termination::reached_end, fmt::format("the path reached lambda_end = {:.17g}", o_.lambda_end));
       dl = std::min(2 * dl, o_.step);  // load control keeps the asked increment once it converges again
       x0 = std::move(x);
       negative_prev = negative_;
