@@ -90,14 +90,31 @@ struct Point {
   double lambda = 0;
 };
 
+// A converged equilibrium with what the solver learnt there.
+struct Solved {
+  Point x;
+  int iterations = 0;
+  std::vector<double> history;
+  Tangent t;                // unit tangent, oriented by the tangent the step started from
+  int negative = 0;         // negative eigenvalues of K_ff (not counting zero ones)
+  bool singular = false;    // K_ff singular to working precision
+  bool landed = false;      // lambda == lambda_end exactly
+  double stretch = 0, bend = 0, slide = 0, reaction = 0, residual = 0;
+  double mu = NAN;          // eigenvalue of K_ff nearest zero, when it was computed
+  std::vector<double> mode; // its eigenvector (free components, unit 2-norm)
+};
+
+int sign(double v) { return v > 0 ? 1 : v < 0 ? -1 : 0; }
+
 class Tracer {
  public:
   Tracer(const assembly::Model& model, const scene::PathOptions& options, const Observer& observer)
-      : m_(model), o_(options), observer_(observer), asm_(model) {
+      : m_(model), o_(options), observer_(observer), asm_(model), riks_(options.method == scene::Method::riks),
+        dir_(options.lambda_end > 0 ? 1 : -1) {
     weight_.resize(m_.free());
     for (int f = 0; f < m_.free(); ++f)  // rotations weighed by the mean radius: metres and radians do not mix
       weight_[f] = m_.free_dofs[f] % 3 == 2 ? m_.length_scale * m_.length_scale : 1.0;
-    summary_.method = options.method == scene::Method::riks ? "riks" : "newton";
+    summary_.method = riks_ ? "riks" : "newton";
     summary_.grains = static_cast<int>(m_.grains.size());
     summary_.pairs = static_cast<int>(m_.pairs.size());
     summary_.unknowns = m_.dofs();
@@ -109,23 +126,30 @@ class Tracer {
   }
 
   Summary run() {
-    const auto t0 = Clock::now();
-    Point x{std::vector<double>(m_.dofs(), 0.0), 0.0};
-    if (!evaluate(x)) return finish(t0, Termination::no_convergence, "non-finite energy at the reference state");
-    const auto status = factorize();
-    if (status == linalg::FactorStatus::singular) {
-      record(x, 0, {ev_.relative_residual()}, Event::none, 0, 0);
-      return finish(t0, Termination::singular,
-                    "K_ff is singular at the reference state: some grains or rigid-body motions are not "
-                    "held by any constraint or interaction");
+    start_ = Clock::now();
+    Solved s0;
+    s0.x = {std::vector<double>(m_.dofs(), 0.0), 0.0};
+    if (!evaluate(s0.x)) return finish(Termination::no_convergence, "non-finite energy at the reference state");
+    s0.history = {ev_.relative_residual()};
+    if (factorize() == linalg::FactorStatus::singular) {
+      keep(s0);
+      s0.negative = negative_;
+      record(s0, Event::none, 0);
+      return finish(Termination::singular,
+                    "K_ff is singular at the reference state: some grains or rigid-body motions are not held by "
+                    "any constraint or interaction");
     }
     setup_norm();
-    if (!record(x, 0, {ev_.relative_residual()}, Event::none, 0, tangent_.lambda))
-      return finish(t0, Termination::stopped, "stopped after step 0");
-    return o_.method == scene::Method::riks ? riks(x, t0) : newton(x, t0);
+    keep(s0);
+    s0.t = tangent_;
+    s0.negative = negative_;
+    if (!record(s0, Event::none, 0)) return finish(Termination::stopped, "stopped after step 0");
+    return follow(std::move(s0));
   }
 
  private:
+  // ---- evaluation and linear algebra ----
+
   // Evaluates residual, K_ff and dr/dlambda at x; false if anything is not finite.
   bool evaluate(Point& x) {
     const auto t = Clock::now();
@@ -146,8 +170,9 @@ class Tracer {
     for (std::size_t f = 0; f < a.size(); ++f) s += weight_[f] * a[f] * b[f];
     return s;
   }
+  double mdot(const Tangent& a, const Tangent& b) const { return wdot(a.u, b.u) + psi2_ * a.lambda * b.lambda; }
 
-  // du_f/dlambda on the current factorisation: K_ff t = -dr/dlambda.
+  // du_f/dlambda on the current factorisation: K_ff v = -dr/dlambda.
   std::vector<double> velocity() {
     rhs_.resize(ev_.dr_dlambda.size());
     for (std::size_t f = 0; f < rhs_.size(); ++f) rhs_[f] = -ev_.dr_dlambda[f];
@@ -156,10 +181,10 @@ class Tracer {
     return v;
   }
 
-  Tangent unit_tangent(const std::vector<double>& v) const {
-    const double n = std::sqrt((wdot(v, v) + psi2_) / s0_);
-    Tangent t{v, 1.0 / n};
+  Tangent normalised(Tangent t) const {
+    const double n = std::sqrt(mdot(t, t) / s0_);
     for (double& c : t.u) c /= n;
+    t.lambda /= n;
     return t;
   }
 
@@ -175,8 +200,8 @@ class Tracer {
     const double vv = wdot(v, v);
     if (psi2_ == 0) psi2_ = vv > 0 ? vv : 1.0;
     s0_ = vv + psi2_;
-    tangent_ = unit_tangent(v);
-    if (o_.lambda_end < 0) flip(tangent_);
+    tangent_ = normalised({v, 1.0});
+    if (dir_ < 0) flip(tangent_);
   }
 
   static void flip(Tangent& t) {
@@ -184,18 +209,48 @@ class Tracer {
     t.lambda = -t.lambda;
   }
 
+  // Inverse iteration on the current factorisation: the eigenvalue of K_ff nearest zero and its
+  // vector, warm-started from `mode` (the previous one) when it has the right size.
+  double nearest_eigenvalue(std::vector<double>& mode) {
+    const int nf = m_.free();
+    if (static_cast<int>(mode.size()) != nf) {
+      mode.resize(nf);
+      for (int f = 0; f < nf; ++f) mode[f] = 1.0 + 0.5 * std::sin(1.7 * f + 0.3);  // deterministic, generic
+    }
+    double n = linalg::norm(mode);
+    for (double& c : mode) c /= n;
+    std::vector<double> y;
+    double estimate = 0;
+    for (int it = 0; it < 60; ++it) {
+      solver_.solve(mode, y);
+      const double vy = linalg::dot(mode, y);
+      const double next = 1.0 / vy;
+      n = linalg::norm(y);
+      for (int f = 0; f < nf; ++f) mode[f] = y[f] / n;
+      if (it > 0 && std::abs(next - estimate) <= 1e-10 * std::abs(next)) break;
+      estimate = next;
+    }
+    std::vector<double> Kv(nf);
+    asm_.matrix().multiply(mode.data(), Kv.data());
+    return linalg::dot(mode, Kv);  // Rayleigh quotient of the converged vector
+  }
+
+  // ---- one step ----
+
   // Newton corrector from x. With a plane (Riks), iterates in the hyperplane normal to it in the
   // scaled norm; without, at fixed lambda. Leaves ev_ evaluated (with K_ff) at the converged x.
   bool correct(Point& x, const Tangent* plane, int& iterations, std::vector<double>& history) {
-    iterations = 0;
     double previous = INFINITY;
-    int growth = 0;
+    int growth = 0, its = 0;
     for (;;) {
       if (!evaluate(x)) return false;
       const double rel = ev_.relative_residual();
       history.push_back(rel);
-      if (rel <= o_.tolerance) return true;
-      if (iterations >= o_.max_iterations) return false;
+      if (rel <= o_.tolerance) {
+        iterations += its;
+        return true;
+      }
+      if (its >= o_.max_iterations) return false;
       if (rel > previous && ++growth >= 3) return false;  // diverging: cut the step back
       previous = rel;
       if (factorize() == linalg::FactorStatus::singular) return false;
@@ -205,158 +260,296 @@ class Tracer {
       double dl = 0;
       if (plane) {
         const auto v = velocity();
-        const double denom = wdot(plane->u, v) + psi2_ * plane->lambda;
-        dl = -wdot(plane->u, du_) / denom;
+        dl = -wdot(plane->u, du_) / (wdot(plane->u, v) + psi2_ * plane->lambda);
         for (std::size_t f = 0; f < du_.size(); ++f) du_[f] += dl * v[f];
       }
       for (int f = 0; f < m_.free(); ++f) x.u[m_.free_dofs[f]] += du_[f];
       x.lambda += dl;
-      ++iterations;
+      ++its;
       ++summary_.iterations;
     }
   }
 
-  bool record(const Point& x, int iterations, std::vector<double> history, Event event, double ds,
-              double dlambda_ds) {
-    Step s;
-    s.step = step_;
-    s.lambda = x.lambda;
+  bool crossed_end(double lambda) const { return (lambda - o_.lambda_end) * dir_ >= 0; }
+
+  // From the equilibrium x0 with tangent t0, a step of length sigma: arc length (riks) or lambda
+  // increment (newton). With `land`, a step that passes lambda_end is redone at lambda_end.
+  bool advance(const Solved& s0, const Tangent& t0, double sigma, bool land, Solved& out) {
+    const Point& x0 = s0.x;
+    out = Solved{};
+    Point x = x0;
+    if (riks_) {
+      for (int f = 0; f < m_.free(); ++f) x.u[m_.free_dofs[f]] += sigma * t0.u[f];
+      x.lambda += sigma * t0.lambda;
+      if (!correct(x, &t0, out.iterations, out.history)) return false;
+      if (land && crossed_end(x.lambda)) {
+        // Land exactly on lambda_end: Newton at fixed lambda from the interpolated state.
+        const double t = (o_.lambda_end - x0.lambda) / (x.lambda - x0.lambda);
+        for (int f = 0; f < m_.free(); ++f) {
+          const int d = m_.free_dofs[f];
+          x.u[d] = x0.u[d] + t * (x.u[d] - x0.u[d]);
+        }
+        x.lambda = o_.lambda_end;
+        if (!correct(x, nullptr, out.iterations, out.history)) return false;
+        out.landed = true;
+      }
+    } else {
+      double l1 = x0.lambda + dir_ * sigma;
+      if (land && crossed_end(l1)) {
+        l1 = o_.lambda_end;
+        out.landed = true;
+      }
+      for (int f = 0; f < m_.free(); ++f) x.u[m_.free_dofs[f]] += (l1 - x0.lambda) * t0.u[f] / t0.lambda;
+      x.lambda = l1;
+      if (!correct(x, nullptr, out.iterations, out.history)) return false;
+    }
+    out.x = std::move(x);
+    keep(out);
+    if (factorize() == linalg::FactorStatus::singular) {
+      out.negative = negative_;
+      out.singular = true;
+      out.t = t0;
+      return true;
+    }
+    out.negative = negative_;
+    out.t = normalised({velocity(), 1.0});
+    if (mdot(out.t, t0) < 0) flip(out.t);  // never turn back
+    return true;
+  }
+
+  // Copies the evaluation at the converged point (later evaluations overwrite ev_).
+  void keep(Solved& s) const {
     s.stretch = ev_.stretch;
     s.bend = ev_.bend;
     s.slide = ev_.slide;
     s.reaction = ev_.reaction;
-    s.iterations = iterations;
     s.residual = ev_.relative_residual();
-    s.negative_eigenvalues = negative_;
+  }
+
+  double lambda_scale(double lambda) const { return std::max(std::abs(lambda), 1e-6 * std::abs(o_.lambda_end)); }
+
+  // ---- critical points ----
+
+  // A fold between s0 (sigma = 0) and s1 (sigma = ds): regula falsi (Illinois) on dlambda/ds, until
+  // |lambda - lambda_fold| <= max|dlambda/ds| * bracket <= 1e-7 |lambda|.
+  Solved locate_limit(const Solved& s0, const Tangent& t0, double ds, Solved s1) {
+    double a = 0, b = ds, fa = t0.lambda, fb = s1.t.lambda;
+    Solved best = s1;
+    int side = 0;
+    for (int it = 0; it < 60; ++it) {
+      if (std::max(std::abs(fa), std::abs(fb)) * (b - a) <= 1e-7 * lambda_scale(best.x.lambda)) break;
+      double c = b - fb * (b - a) / (fb - fa);
+      if (!(c > a && c < b)) c = 0.5 * (a + b);
+      Solved sc;
+      if (!advance(s0, t0, c, false, sc)) {
+        c = 0.5 * (a + b);
+        if (!advance(s0, t0, c, false, sc)) break;
+      }
+      if (sc.singular) return sc;  // singular to working precision: the fold itself
+      const double fc = sc.t.lambda;
+      if (sign(fc) == sign(fb)) {
+        b = c;
+        fb = fc;
+        if (side == -1) fa *= 0.5;
+        side = -1;
+      } else {
+        a = c;
+        fa = fc;
+        if (side == 1) fb *= 0.5;
+        side = 1;
+      }
+      if (std::abs(fc) <= std::abs(best.t.lambda)) best = std::move(sc);
+    }
+    return best;
+  }
+
+  // A bifurcation between s0 and s1, which cross exactly one eigenvalue: the side of each trial point
+  // is decided by its inertia; trial points come from the secant (Illinois) on the eigenvalue nearest
+  // zero when its signs bracket as the crossing says, by bisection otherwise; until
+  // |lambda_a - lambda_b| <= 1e-7 |lambda|. A trial point that is singular is the critical point.
+  Solved locate_bifurcation(const Solved& s0, const Tangent& t0, double ds, Solved s1) {
+    const int before = s0.negative, upward = s1.negative > before ? 1 : -1;
+    s1.mu = nearest_eigenvalue(mode_);  // s1's factorisation is the current one
+    s1.mode = mode_;
+    Solved sa;
+    if (!advance(s0, t0, 0.0, false, sa)) return s1;
+    sa.mu = nearest_eigenvalue(mode_);
+    sa.mode = mode_;
+    double a = 0, b = ds, fa = sa.mu, fb = s1.mu;
+    Solved sb = std::move(s1);
+    bool a_interior = false;
+    int side = 0;
+    for (int it = 0; it < 100; ++it) {
+      if (std::abs(sb.x.lambda - sa.x.lambda) <= 1e-7 * lambda_scale(sb.x.lambda)) break;
+      double c = 0.5 * (a + b);
+      if (upward * fa > 0 && upward * fb < 0) {  // the crossing eigenvalue goes from sign(upward) to -sign(upward)
+        const double secant = b - fb * (b - a) / (fb - fa);
+        if (secant > a && secant < b) c = secant;
+      }
+      Solved sc;
+      if (!advance(s0, t0, c, false, sc)) break;
+      if (sc.singular) return sc;
+      sc.mu = nearest_eigenvalue(mode_);
+      sc.mode = mode_;
+      if (sc.negative == before) {
+        a = c;
+        fa = sc.mu;
+        if (side == 1) fb *= 0.5;
+        side = 1;
+        sa = std::move(sc);
+        a_interior = true;
+      } else {
+        b = c;
+        fb = sc.mu;
+        if (side == -1) fa *= 0.5;
+        side = -1;
+        sb = std::move(sc);
+      }
+    }
+    return a_interior && std::abs(sa.mu) < std::abs(sb.mu) ? sa : sb;
+  }
+
+  // The new branch at a simple bifurcation: the null vector, made M-orthogonal to the current
+  // tangent, as the tangent; its sign makes the largest component positive (a choice, documented).
+  Tangent switch_tangent(const Solved& sc) const {
+    const Tangent& t = sc.t;
+    const double c = wdot(sc.mode, t.u) / mdot(t, t);
+    Tangent n{sc.mode, -c * t.lambda};
+    for (std::size_t f = 0; f < n.u.size(); ++f) n.u[f] -= c * t.u[f];
+    n = normalised(std::move(n));
+    std::size_t big = 0;
+    for (std::size_t f = 0; f < n.u.size(); ++f)
+      if (std::abs(n.u[f]) > std::abs(n.u[big])) big = f;
+    if (n.u[big] < 0) flip(n);
+    return n;
+  }
+
+  // ---- the path ----
+
+  Summary follow(Solved s0) {
+    double ds = o_.step;
+    Tangent t0 = s0.t;
+    int neg_ref = s0.negative, lambda_sign = sign(t0.lambda);
+    bool fresh_branch = false;  // just switched: the first step sets the references
+    int refinements = 0;        // halvings of this step to separate crossings
+    while (summary_.steps < o_.max_steps) {
+      Solved s1;
+      if (!advance(s0, t0, ds, true, s1)) {
+        ++summary_.cutbacks;
+        ds *= 0.5;
+        if (ds < o_.min_step * o_.step) {
+          const double last = s1.history.empty() ? NAN : s1.history.back();
+          return finish(Termination::no_convergence,
+                        riks_ ? fmt::format("riks: no equilibrium found beyond lambda = {:.17g} (arc-length step "
+                                            "cut back to {:.3g} < min_step * step; last relative residual {:.3g})",
+                                            s0.x.lambda, ds, last)
+                              : fmt::format("newton (load control): no equilibrium found beyond lambda = {:.17g} "
+                                            "(increment cut back to {:.3g}; last relative residual {:.3g}): the "
+                                            "path likely turns back in lambda here (a limit point); method = "
+                                            "\"riks\" passes it",
+                                            s0.x.lambda, ds, last));
+        }
+        continue;
+      }
+      if (s1.singular) {
+        record(s1, Event::none, ds);
+        return finish(Termination::singular,
+                      fmt::format("K_ff is singular at lambda = {:.17g} (step {}): the path cannot be continued "
+                                  "from there",
+                                  s1.x.lambda, step_ - 1));
+      }
+      Event event = Event::none;
+      if (!fresh_branch) {
+        if (riks_ && sign(s1.t.lambda) != lambda_sign) event = Event::limit;
+        else if (s1.negative != neg_ref) event = Event::bifurcation;
+      }
+      if (event == Event::limit) {
+        Solved sc = locate_limit(s0, t0, ds, s1);
+        const double along = arc(s0, sc);
+        if (!record(sc, Event::limit, along, "passed")) return stopped(sc);
+        lambda_sign = sign(s1.t.lambda);
+        neg_ref = s1.negative;
+        refinements = 0;
+        t0 = sc.t;
+        s0 = std::move(sc);
+        continue;
+      }
+      if (event == Event::bifurcation && std::abs(s1.negative - neg_ref) > 1 && refinements < 40) {
+        ds *= 0.5;  // one crossing per step, so that "simple" is judged from well-separated points
+        ++refinements;
+        continue;
+      }
+      if (event == Event::bifurcation) {
+        Solved sc = locate_bifurcation(s0, t0, ds, s1);
+        const bool simple = std::abs(s1.negative - neg_ref) == 1;
+        const bool switching = riks_ && simple && o_.branch == scene::Branch::switch_branch;
+        const char* branch = switching ? "switched" : !riks_ ? "stayed (load control cannot switch)"
+                                       : !simple ? "stayed (not simple)" : "stayed";
+        if (!record(sc, Event::bifurcation, arc(s0, sc), branch)) return stopped(sc);
+        if (switching) {
+          t0 = switch_tangent(sc);
+          fresh_branch = true;
+        } else {
+          t0 = sc.t;
+          neg_ref = s1.negative;
+        }
+        refinements = 0;
+        s0 = std::move(sc);
+        continue;
+      }
+      if (!record(s1, Event::none, arc(s0, s1))) return stopped(s1);
+      if (s1.landed) return finish(Termination::reached_end, fmt::format("the path reached lambda_end = {:.17g}", o_.lambda_end));
+      neg_ref = s1.negative;
+      lambda_sign = sign(s1.t.lambda);
+      fresh_branch = false;
+      refinements = 0;
+      if (riks_) {
+        ds *= std::clamp(std::sqrt(double(o_.target_iterations) / std::max(s1.iterations, 1)), 0.5, 2.0);
+        ds = std::clamp(ds, o_.min_step * o_.step, o_.max_step * o_.step);
+      } else {
+        ds = std::min(2 * ds, o_.step);  // load control keeps the asked increment once it converges again
+      }
+      t0 = s1.t;
+      s0 = std::move(s1);
+    }
+    return finish(Termination::step_limit, fmt::format("max_steps = {} reached at lambda = {:.17g} before lambda_end",
+                                                       o_.max_steps, s0.x.lambda));
+  }
+
+  double arc(const Solved& a, const Solved& b) const {
+    Tangent d{std::vector<double>(m_.free()), b.x.lambda - a.x.lambda};
+    for (int f = 0; f < m_.free(); ++f) d.u[f] = b.x.u[m_.free_dofs[f]] - a.x.u[m_.free_dofs[f]];
+    return std::sqrt(mdot(d, d) / s0_);
+  }
+
+  bool record(const Solved& sv, Event event, double ds, const char* branch = "") {
+    Step s;
+    s.step = step_;
+    s.lambda = sv.x.lambda;
+    s.stretch = sv.stretch;
+    s.bend = sv.bend;
+    s.slide = sv.slide;
+    s.reaction = sv.reaction;
+    s.iterations = sv.iterations;
+    s.residual = sv.residual;
+    s.negative_eigenvalues = sv.negative;
     s.event = event;
     arc_ += ds;
     s.arc_length = arc_;
-    s.dlambda_ds = dlambda_ds;
-    s.history = std::move(history);
-    s.u = x.u;
-    summary_.final_lambda = x.lambda;
+    s.dlambda_ds = sv.t.lambda;
+    s.history = sv.history;
+    s.u = sv.x.u;
+    summary_.final_lambda = sv.x.lambda;
     if (step_ > 0) summary_.steps = step_;
     if (event == Event::limit || event == Event::bifurcation)
-      summary_.critical.push_back({step_, x.lambda, event, "followed"});
+      summary_.critical.push_back({step_, sv.x.lambda, event, branch});
     ++step_;
     return observer_ ? observer_(s) : true;
   }
 
-  bool crossed_end(double lambda) const { return (lambda - o_.lambda_end) * (o_.lambda_end > 0 ? 1 : -1) >= 0; }
+  Summary stopped(const Solved& s) { return finish(Termination::stopped, fmt::format("stopped at lambda = {:.17g}", s.x.lambda)); }
 
-  Summary riks(Point x0, Clock::time_point t0) {
-    double ds = o_.step;
-    int negative_prev = negative_;
-    while (summary_.steps < o_.max_steps) {
-      Point x = x0;
-      for (int f = 0; f < m_.free(); ++f) x.u[m_.free_dofs[f]] += ds * tangent_.u[f];
-      x.lambda += ds * tangent_.lambda;
-      int its = 0;
-      std::vector<double> hist;
-      bool ok = correct(x, &tangent_, its, hist);
-      bool last = false;
-      if (ok && crossed_end(x.lambda)) {
-        // Land exactly on lambda_end: Newton at fixed lambda from the interpolated state.
-        const double t = (o_.lambda_end - x0.lambda) / (x.lambda - x0.lambda);
-        Point y = x0;
-        for (int f = 0; f < m_.free(); ++f) {
-          const int d = m_.free_dofs[f];
-          y.u[d] = x0.u[d] + t * (x.u[d] - x0.u[d]);
-        }
-        y.lambda = o_.lambda_end;
-        int its2 = 0;
-        ok = correct(y, nullptr, its2, hist);
-        its += its2;
-        x = std::move(y);
-        last = ok;
-      }
-      if (!ok) {
-        ++summary_.cutbacks;
-        ds *= 0.5;
-        if (ds < o_.min_step * o_.step)
-          return finish(t0, Termination::no_convergence,
-                        fmt::format("riks: no equilibrium found beyond lambda = {:.17g} (arc-length step cut "
-                                    "back to {:.3g} < min_step * step; last relative residual {:.3g})",
-                                    x0.lambda, ds, hist.empty() ? NAN : hist.back()));
-        continue;
-      }
-      if (factorize() == linalg::FactorStatus::singular) {
-        record(x, its, std::move(hist), Event::none, ds, 0);
-        return finish(t0, Termination::singular,
-                      fmt::format("K_ff is singular at lambda = {:.17g} (step {}): the path cannot be continued "
-                                  "from this point",
-                                  x.lambda, step_ - 1));
-      }
-      Tangent t1 = unit_tangent(velocity());
-      if (wdot(t1.u, tangent_.u) + psi2_ * t1.lambda * tangent_.lambda < 0) flip(t1);  // never turn back
-      Event event = Event::none;
-      if ((t1.lambda > 0) != (tangent_.lambda > 0)) event = Event::limit;
-      else if (negative_ != negative_prev) event = Event::bifurcation;
-      const double advanced = std::sqrt(
-          (wdot(sub(x, x0), sub(x, x0)) + psi2_ * (x.lambda - x0.lambda) * (x.lambda - x0.lambda)) / s0_);
-      if (!record(x, its, std::move(hist), event, advanced, t1.lambda))
-        return finish(t0, Termination::stopped, fmt::format("stopped at lambda = {:.17g}", x.lambda));
-      if (last) return finish(t0, Termination::reached_end, fmt::format("the path reached lambda_end = {:.17g}", o_.lambda_end));
-      ds *= std::clamp(std::sqrt(double(o_.target_iterations) / std::max(its, 1)), 0.5, 2.0);
-      ds = std::clamp(ds, o_.min_step * o_.step, o_.max_step * o_.step);
-      x0 = std::move(x);
-      tangent_ = std::move(t1);
-      negative_prev = negative_;
-    }
-    return finish(t0, Termination::step_limit,
-                  fmt::format("max_steps = {} reached at lambda = {:.17g} before lambda_end", o_.max_steps, x0.lambda));
-  }
-
-  Summary newton(Point x0, Clock::time_point t0) {
-    const double dir = o_.lambda_end > 0 ? 1 : -1;
-    double dl = o_.step;
-    int negative_prev = negative_;
-    std::vector<double> v = velocity();  // du_f/dlambda at x0: the tangent predictor
-    while (summary_.steps < o_.max_steps) {
-      double l1 = x0.lambda + dir * dl;
-      const bool last = crossed_end(l1);
-      if (last) l1 = o_.lambda_end;
-      Point x = x0;
-      for (int f = 0; f < m_.free(); ++f) x.u[m_.free_dofs[f]] += (l1 - x0.lambda) * v[f];
-      x.lambda = l1;
-      int its = 0;
-      std::vector<double> hist;
-      if (!correct(x, nullptr, its, hist)) {
-        ++summary_.cutbacks;
-        dl *= 0.5;
-        if (dl < o_.min_step * o_.step)
-          return finish(t0, Termination::no_convergence,
-                        fmt::format("newton (load control): no equilibrium found beyond lambda = {:.17g} "
-                                    "(increment cut back to {:.3g}; last relative residual {:.3g}): the path "
-                                    "likely turns back in lambda here (a limit point); method = \"riks\" passes it",
-                                    x0.lambda, dl, hist.empty() ? NAN : hist.back()));
-        continue;
-      }
-      if (factorize() == linalg::FactorStatus::singular) {
-        record(x, its, std::move(hist), Event::none, 0, 0);
-        return finish(t0, Termination::singular,
-                      fmt::format("K_ff is singular at lambda = {:.17g}: load control cannot go on", x.lambda));
-      }
-      v = velocity();
-      const Event event = negative_ != negative_prev ? Event::bifurcation : Event::none;
-      if (!record(x, its, std::move(hist), event, std::abs(l1 - x0.lambda), dir))
-        return finish(t0, Termination::stopped, fmt::format("stopped at lambda = {:.17g}", x.lambda));
-      if (last) return finish(t0, Termination::reached_end, fmt::format("the path reached lambda_end = {:.17g}", o_.lambda_end));
-      dl = std::min(2 * dl, o_.step);  // load control keeps the asked increment once it converges again
-      x0 = std::move(x);
-      negative_prev = negative_;
-    }
-    return finish(t0, Termination::step_limit,
-                  fmt::format("max_steps = {} reached at lambda = {:.17g} before lambda_end", o_.max_steps, x0.lambda));
-  }
-
-  std::vector<double> sub(const Point& a, const Point& b) const {
-    std::vector<double> d(m_.free());
-    for (int f = 0; f < m_.free(); ++f) d[f] = a.u[m_.free_dofs[f]] - b.u[m_.free_dofs[f]];
-    return d;
-  }
-
-  Summary finish(Clock::time_point t0, Termination t, std::string message) {
+  Summary finish(Termination t, std::string message) {
     summary_.termination = t;
     summary_.message = std::move(message);
     const auto& st = solver_.stats();
@@ -367,7 +560,7 @@ class Tracer {
     summary_.solves = st.solves;
     summary_.factor_nonzeros = st.factor_nonzeros;
     summary_.ordering = st.ordering;
-    summary_.total_seconds = std::chrono::duration<double>(Clock::now() - t0).count();
+    summary_.total_seconds = std::chrono::duration<double>(Clock::now() - start_).count();
     return summary_;
   }
 
@@ -377,10 +570,13 @@ class Tracer {
   assembly::Assembler asm_;
   linalg::SparseSolver solver_;
   assembly::Evaluation ev_;
-  std::vector<double> weight_, rhs_, du_;
+  const bool riks_;
+  const int dir_;
+  std::vector<double> weight_, rhs_, du_, mode_;
   double psi2_ = 1, s0_ = 1, arc_ = 0;
   Tangent tangent_;
   int negative_ = 0, step_ = 0;
+  Clock::time_point start_;
   Summary summary_;
 };
 

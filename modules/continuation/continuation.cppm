@@ -23,7 +23,7 @@ struct Step {
   double reaction = 0;                      // R = sum_p s_p ubar_p
   int iterations = 0;                       // corrector iterations (linear solves) of this step
   double residual = 0;                      // relative residual |r_f| / max(|s_p|, |lambda f|, tiny)
-  int negative_eigenvalues = 0;             // inertia of K_ff (-1: singular)
+  int negative_eigenvalues = 0;             // inertia of K_ff (zero eigenvalues not counted)
   Event event = Event::none;
   double arc_length = 0;                    // cumulative, in the scaled norm (see README)
   double dlambda_ds = 0;                    // lambda component of the unit tangent

@@ -58,7 +58,8 @@ class SparseSolver {
 
   // Factorises A (the pattern must stay the one of the first call). Never throws on numerics.
   FactorStatus factorize(const SymmetricMatrix& A);
-  // Number of negative eigenvalues of the last factorised matrix (-1 when singular).
+  // Number of negative eigenvalues of the last factorised matrix; when it is singular, of those
+  // clearly negative (the zero ones are not counted).
   int negative_eigenvalues() const { return negative_; }
   // Solves A x = b with the last factorisation; x and b may not alias.
   void solve(const std::vector<double>& b, std::vector<double>& x);
@@ -73,7 +74,7 @@ class SparseSolver {
   cholmod_factor* ldlt_ = nullptr;      // simplicial LDL^T, analysed only when first needed
   cholmod_factor* active_ = nullptr;
   cholmod_dense *x_ = nullptr, *y_ = nullptr, *e_ = nullptr;  // reused solve workspace
-  int negative_ = -1;
+  int negative_ = 0;
   SolverStats stats_;
 };
 
@@ -176,20 +177,20 @@ FactorStatus SparseSolver::factorize(const SymmetricMatrix& A) {
   active_ = ldlt_;
   const int* Lp = static_cast<const int*>(ldlt_->p);
   const double* Lx = static_cast<const double*>(ldlt_->x);
+  // Pivots within round-off of zero are not counted: at a singular K the count is that of the
+  // clearly negative eigenvalues, and the status says singular.
+  const std::size_t computed = ldlt_->minor;  // CHOLMOD stops at an exact zero pivot
   int negative = 0;
-  bool zero = ldlt_->minor < ldlt_->n;
+  bool zero = computed < ldlt_->n;
   double dmax = 0;
-  for (std::size_t j = 0; j < ldlt_->n; ++j) dmax = std::max(dmax, std::abs(Lx[Lp[j]]));
-  for (std::size_t j = 0; j < ldlt_->n && !zero; ++j) {
+  for (std::size_t j = 0; j < computed; ++j) dmax = std::max(dmax, std::abs(Lx[Lp[j]]));
+  for (std::size_t j = 0; j < computed; ++j) {
     const double d = Lx[Lp[j]];  // simplicial LDL^T keeps D on L's diagonal
-    if (!std::isfinite(d) || std::abs(d) <= 1e-300 || std::abs(d) <= dmax * 1e-15) zero = true;
-    if (d < 0) ++negative;
-  }
-  if (zero) {
-    negative_ = -1;
-    return FactorStatus::singular;
+    if (!std::isfinite(d) || std::abs(d) <= std::max(1e-300, dmax * 1e-15)) zero = true;
+    else if (d < 0) ++negative;
   }
   negative_ = negative;
+  if (zero) return FactorStatus::singular;
   return negative == 0 ? FactorStatus::positive_definite : FactorStatus::indefinite;
 }
 
