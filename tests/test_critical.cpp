@@ -188,3 +188,196 @@ TEST_CASE("StayingOnTheTrivialPathFindsTheSecondBifurcation") {
   REQUIRE(t.summary.critical[1].branch == "stayed");
   require_equilibria_with_true_inertia(m, t, o.tolerance);
 }
+
+namespace {
+
+// Grains of radius 1/2 touching along a circular arc of radius rc (chord 1), clamped at both ends,
+// crown grain n/2 at the top; `tee` adds a T of two cantilever chains of m grains above the crown
+// (a soft spring in bending), whose tips are then the driven grains.
+scene::Scene arch(int n, double rc, int tee = 0) {
+  const double phi = 2 * std::asin(0.5 / rc), half = 0.5 * (n - 1) * phi;
+  const double rise = rc * (1 - std::cos(half));
+  const auto dir = std::filesystem::temp_directory_path() / "lagrain-tests";
+  std::filesystem::create_directories(dir);
+  const auto file = dir / ("arch-" + std::to_string(n) + "-" + std::to_string(tee) + ".csv");
+  std::ofstream out(file);
+  out << "x,y,radius\n";
+  char row[128];
+  for (int k = 0; k < n; ++k) {
+    std::snprintf(row, sizeof row, "%.17g,%.17g,0.5\n", rc * std::sin(-half + k * phi), rc * std::cos(-half + k * phi) - rc * std::cos(half));
+    out << row;
+  }
+  if (tee > 0) {
+    std::snprintf(row, sizeof row, "0,%.17g,0.5\n", rise + 1);
+    out << row;
+    for (int side : {1, -1})
+      for (int k = 1; k <= tee; ++k) {
+        std::snprintf(row, sizeof row, "%d,%.17g,0.5\n", side * k, rise + 1);
+        out << row;
+      }
+  }
+  out.close();
+  scene::Scene sc = testing::lattice(1, 1);
+  sc.grains.lattice = scene::Lattice::file;
+  sc.grains.file = file;
+  sc.interactions = {100.0, 1.0, 100.0, {}};
+  sc.constraints.push_back(testing::constrain(SelectKind::ids, {0, n - 1}, 0.0, 0.0, 0.0));
+  return sc;
+}
+
+scene::Scene crown_loaded_arch() {
+  auto sc = arch(21, 40.0);
+  scene::Load load;
+  load.select.kind = SelectKind::ids;
+  load.select.ids = {10};
+  load.fy = -1.0;
+  sc.loads.push_back(load);
+  return sc;
+}
+
+// Vertex of the parabola through three (s, lambda) samples: an estimate of the fold's lambda with
+// an error of third order in the spacing, independent of the solver's own location.
+double parabola_vertex(double s0, double l0, double s1, double l1, double s2, double l2) {
+  const double d1 = (l1 - l0) / (s1 - s0), d2 = (l2 - l1) / (s2 - s1), c = (d2 - d1) / (s2 - s0);
+  const double b = d1 - c * (s0 + s1);
+  const double a = l0 - b * s0 - c * s0 * s0;
+  return a - b * b / (4 * c);
+}
+
+}  // namespace
+
+TEST_CASE("RiksLocatesAndPassesTheFoldOfASnappingArch") {
+  const auto m = assembly::build_model(crown_loaded_arch());
+  scene::PathOptions o;
+  o.step = 0.05;
+  o.lambda_end = 3.0;
+  const auto t = trace_all(m, o);
+  REQUIRE(t.summary.ok());
+  const auto folds = events(t, continuation::Event::limit);
+  REQUIRE(folds.size() == 2);
+  const double top = folds[0]->lambda, bottom = folds[1]->lambda;
+  REQUIRE(bottom < top);
+  for (const auto& s : t.steps) {
+    if (s.step > folds[0]->step && s.step < folds[1]->step) {
+      REQUIRE(s.lambda < top);            // lambda decreases after the fold ...
+      REQUIRE(s.lambda > bottom);
+      REQUIRE(s.negative_eigenvalues == 1);  // ... on the unstable part
+    }
+    if (s.step < folds[0]->step) REQUIRE(s.lambda < top);
+  }
+  REQUIRE(t.steps.back().lambda == 3.0);  // and increases again on the far side
+  REQUIRE(t.steps.back().negative_eigenvalues == 0);
+  require_equilibria_with_true_inertia(m, t, o.tolerance);
+
+  // The located fold against a fine, independent sampling of the same path.
+  scene::PathOptions fine = o;
+  fine.step = 2e-4;
+  fine.max_step = 1;
+  std::vector<continuation::Step> samples;
+  continuation::trace(m, fine, [&](const continuation::Step& s) {
+    if (s.event == continuation::Event::none) samples.push_back(s);
+    return s.lambda > 0.9 * top || s.dlambda_ds > 0;  // stop once well past the fold
+  });
+  std::size_t k = 1;
+  for (std::size_t j = 1; j + 1 < samples.size(); ++j)
+    if (samples[j].lambda > samples[k].lambda) k = j;
+  REQUIRE(k + 1 < samples.size());
+  REQUIRE(samples[k + 1].lambda < samples[k].lambda);  // the sampling passed the fold
+  const double sampled = parabola_vertex(samples[k - 1].arc_length, samples[k - 1].lambda, samples[k].arc_length,
+                                         samples[k].lambda, samples[k + 1].arc_length, samples[k + 1].lambda);
+  INFO("located " << top << " sampled " << sampled);
+  REQUIRE(std::abs(top - sampled) <= 1e-6 * top);
+}
+
+TEST_CASE("LoadControlStopsAtTheFoldAndKeepsEveryStep") {
+  const auto m = assembly::build_model(crown_loaded_arch());
+  scene::PathOptions riks;
+  riks.lambda_end = 3.0;
+  const double top = events(trace_all(m, riks), continuation::Event::limit).at(0)->lambda;
+  scene::PathOptions o;
+  o.method = scene::Method::newton;
+  o.step = 0.002;
+  o.lambda_end = 3.0;
+  const auto t = trace_all(m, o);
+  REQUIRE(t.summary.termination == continuation::Termination::no_convergence);
+  REQUIRE(t.summary.message.find("limit point") != std::string::npos);
+  REQUIRE(t.summary.message.find("riks") != std::string::npos);
+  REQUIRE(t.steps.size() >= 15);  // every converged step before the fold was handed out
+  REQUIRE(t.steps.back().lambda <= top * (1 + 1e-6));  // the fold is located to 1e-6
+  REQUIRE(t.steps.back().lambda > top - o.step);       // it got as close as one increment
+  REQUIRE(t.summary.cutbacks > 10);              // it tried down to min_step before giving up
+  require_equilibria_with_true_inertia(m, t, o.tolerance);
+}
+
+TEST_CASE("RiksTracesASnapBackUnderDisplacementControl") {
+  // The arch in series with a soft T of cantilevers: pulling the T's tips down, the prescribed
+  // displacement itself has to go back while the arch snaps (a snap-back).
+  auto sc = arch(21, 40.0, 10);
+  sc.constraints.push_back(testing::constrain(SelectKind::ids, {31, 41}, std::nullopt, -8.0, std::nullopt));
+  const auto m = assembly::build_model(sc);
+  scene::PathOptions o;
+  o.step = 0.02;
+  const auto t = trace_all(m, o);
+  REQUIRE(t.summary.ok());
+  const auto folds = events(t, continuation::Event::limit);
+  REQUIRE(folds.size() == 2);
+  REQUIRE(folds[1]->lambda < folds[0]->lambda);  // lambda, a displacement, turned back
+  REQUIRE(folds[1]->reaction < folds[0]->reaction);
+  require_equilibria_with_true_inertia(m, t, o.tolerance);
+  // Load control of the same displacement cannot pass the first fold.
+  scene::PathOptions newton = o;
+  newton.method = scene::Method::newton;
+  newton.step = 0.01;
+  const auto n = trace_all(m, newton);
+  REQUIRE(n.summary.termination == continuation::Termination::no_convergence);
+  REQUIRE(n.steps.back().lambda <= folds[0]->lambda * (1 + 1e-6));
+  for (std::size_t k = 1; k < n.steps.size(); ++k)  // and it did not jump to the far branch
+    REQUIRE(std::abs(n.steps[k].reaction - n.steps[k - 1].reaction) < 0.05);
+}
+
+TEST_CASE("StiffnessRatiosOf1e8StillGiveExactEquilibria") {
+  auto sc = testing::lattice(6, 4, scene::Lattice::hexagonal);
+  sc.interactions = {1e4, 1e-4, 1.0, {true, true, true, 0.3, 5}};
+  sc.constraints.push_back(testing::constrain(SelectKind::bottom, {}, 0.0, 0.0, 0.0));
+  sc.constraints.push_back(testing::constrain(SelectKind::top, {}, 1.0, 0.0, 0.0));
+  const auto m = assembly::build_model(sc);
+  scene::PathOptions o;
+  o.step = 0.1;
+  const auto t = trace_all(m, o);
+  REQUIRE(t.summary.ok());
+  require_equilibria_with_true_inertia(m, t, o.tolerance);
+}
+
+TEST_CASE("SeveralTurnsRollAChainIntoARingThreeTimesAround") {
+  const int n = 25;
+  const double b = 0.1, turns = 3;
+  auto sc = testing::lattice(n, 1);
+  sc.constraints.push_back(testing::constrain(SelectKind::ids, {0}, 0.0, 0.0, 0.0));
+  sc.constraints.push_back(testing::constrain(SelectKind::ids, {n - 1}, std::nullopt, std::nullopt, 2 * M_PI * turns));
+  const auto m = assembly::build_model(sc);
+  scene::PathOptions o;
+  o.step = 0.05;
+  const auto t = trace_all(m, o);
+  REQUIRE(t.summary.ok());
+  const double theta = 2 * M_PI * turns / (n - 1);
+  REQUIRE(t.steps.back().energy() == Approx(0.5 * b * theta * theta * (n - 1)).epsilon(1e-9));
+  REQUIRE(t.steps.back().u[3 * (n - 1) + 2] == Approx(6 * M_PI));
+  // Grain k sits on the circle through grain 0: k * theta of its turns wind three times round.
+  for (int k = 0; k < n; ++k) REQUIRE(t.steps.back().u[3 * k + 2] == Approx(theta * k).margin(1e-9));
+}
+
+TEST_CASE("AFarTooLargeStepIsCutBackAndTheRunStillArrives") {
+  const int n = 13;
+  auto sc = testing::lattice(n, 1);
+  sc.constraints.push_back(testing::constrain(SelectKind::ids, {0}, 0.0, 0.0, 0.0));
+  sc.constraints.push_back(testing::constrain(SelectKind::ids, {n - 1}, std::nullopt, std::nullopt, 2 * M_PI));
+  const auto m = assembly::build_model(sc);
+  scene::PathOptions o;
+  o.step = 25.0;  // the whole path is 1 in lambda: the first predictor turns the end 50 pi
+  o.max_iterations = 10;
+  const auto t = trace_all(m, o);
+  REQUIRE(t.summary.ok());
+  REQUIRE(t.summary.cutbacks >= 1);
+  const double theta = 2 * M_PI / (n - 1);
+  REQUIRE(t.steps.back().energy() == Approx(0.5 * 0.1 * theta * theta * (n - 1)).epsilon(1e-9));
+}

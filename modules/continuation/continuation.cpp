@@ -100,6 +100,7 @@ struct Solved {
   bool singular = false;    // K_ff singular to working precision
   bool landed = false;      // lambda == lambda_end exactly
   double stretch = 0, bend = 0, slide = 0, reaction = 0, residual = 0;
+  double load_displacement = 0;  // f . u: what lambda f works through
   double mu = NAN;          // eigenvalue of K_ff nearest zero, when it was computed
   std::vector<double> mode; // its eigenvector (free components, unit 2-norm)
 };
@@ -281,7 +282,9 @@ class Tracer {
     if (riks_) {
       for (int f = 0; f < m_.free(); ++f) x.u[m_.free_dofs[f]] += sigma * t0.u[f];
       x.lambda += sigma * t0.lambda;
+      const Point predicted = x;
       if (!correct(x, &t0, out.iterations, out.history)) return false;
+      if (jumped(x0, predicted, x)) return false;
       if (land && crossed_end(x.lambda)) {
         // Land exactly on lambda_end: Newton at fixed lambda from the interpolated state.
         const double t = (o_.lambda_end - x0.lambda) / (x.lambda - x0.lambda);
@@ -305,6 +308,7 @@ class Tracer {
     }
     out.x = std::move(x);
     keep(out);
+    if (!riks_ && !same_branch(s0, out)) return false;
     if (factorize() == linalg::FactorStatus::singular) {
       out.negative = negative_;
       out.singular = true;
@@ -317,8 +321,38 @@ class Tracer {
     return true;
   }
 
+  // A corrector that moved the state farther than the predictor did has left the branch it started
+  // on (a jump over a fold to another branch): the step is treated as not converged.
+  bool jumped(const Point& x0, const Point& predicted, const Point& x) const {
+    double moved = 0, corrected = 0;
+    for (int f = 0; f < m_.free(); ++f) {
+      const int d = m_.free_dofs[f];
+      moved += weight_[f] * (predicted.u[d] - x0.u[d]) * (predicted.u[d] - x0.u[d]);
+      corrected += weight_[f] * (x.u[d] - predicted.u[d]) * (x.u[d] - predicted.u[d]);
+    }
+    moved += psi2_ * (predicted.lambda - x0.lambda) * (predicted.lambda - x0.lambda);
+    corrected += psi2_ * (x.lambda - predicted.lambda) * (x.lambda - predicted.lambda);
+    return corrected > moved;
+  }
+
+  // Load control: along one branch the potential at equilibrium obeys dPi/dlambda = R - f.u, so
+  // its increment must match the trapezoid of that; a jump over a fold to another branch releases
+  // a finite energy that no small increment matches (the predictor is unbounded near the fold, so
+  // the distance test of Riks cannot see it).
+  bool same_branch(const Solved& a, const Solved& b) const {
+    const double Pa = a.stretch + a.bend + a.slide - a.x.lambda * a.load_displacement;
+    const double Pb = b.stretch + b.bend + b.slide - b.x.lambda * b.load_displacement;
+    const double Ga = a.reaction - a.load_displacement, Gb = b.reaction - b.load_displacement;
+    const double dl = b.x.lambda - a.x.lambda;
+    const double mismatch = std::abs((Pb - Pa) - 0.5 * (Ga + Gb) * dl);
+    return mismatch <= 0.05 * 0.5 * (std::abs(Ga) + std::abs(Gb)) * std::abs(dl) + 1e-12 * (std::abs(Pa) + std::abs(Pb));
+  }
+
   // Copies the evaluation at the converged point (later evaluations overwrite ev_).
   void keep(Solved& s) const {
+    double w = 0;
+    for (int f = 0; f < m_.free(); ++f) w += m_.load[m_.free_dofs[f]] * s.x.u[m_.free_dofs[f]];
+    s.load_displacement = w;
     s.stretch = ev_.stretch;
     s.bend = ev_.bend;
     s.slide = ev_.slide;
@@ -506,9 +540,7 @@ class Tracer {
       if (riks_) {
         ds *= std::clamp(std::sqrt(double(o_.target_iterations) / std::max(s1.iterations, 1)), 0.5, 2.0);
         ds = std::clamp(ds, o_.min_step * o_.step, o_.max_step * o_.step);
-      } else {
-        ds = std::min(2 * ds, o_.step);  // load control keeps the asked increment once it converges again
-      }
+      }  // load control keeps its increment; once cut back it stays cut back
       t0 = s1.t;
       s0 = std::move(s1);
     }
