@@ -247,12 +247,6 @@ struct Box {
   int height() const { return y1 - y0; }
 };
 
-Image blank_image(int width, int height) {
-  Image image{width, height, std::vector<std::uint8_t>(std::size_t(width) * height * 3)};
-  for (std::size_t i = 0; i < image.rgb.size(); i += 3) std::copy(kBackground.begin(), kBackground.end(), &image.rgb[i]);
-  return image;
-}
-
 Box grow(Box box, int by) { return {box.x0 - by, box.y0 - by, box.x1 + by, box.y1 + by}; }
 
 void fill_rect(Image& image, Box box, Rgb color) {
