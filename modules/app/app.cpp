@@ -63,8 +63,11 @@ int run(const std::string& scene_file, const std::string& out_dir, bool no_frame
   std::signal(SIGINT, on_sigint);
   try {
     output::RunWriter writer(out_dir, model, read_text(sc.file));
+    std::vector<Snapshot> snapshots;
     auto observer = [&](const continuation::Step& s) {
       writer.add(s);
+      snapshots.push_back({s.step, s.lambda, s.reaction, s.load_displacement, s.stretch, s.bend, s.slide,
+                           s.negative_eigenvalues, s.event, frames ? s.u : std::vector<double>{}});
       if (tty)
         std::fprintf(stderr, "\r  step %5d  lambda %-12.6g  iterations %2d  negative eigenvalues %d  %-12s", s.step,
                      s.lambda, s.iterations, s.negative_eigenvalues, continuation::event_name(s.event));
@@ -74,7 +77,9 @@ int run(const std::string& scene_file, const std::string& out_dir, bool no_frame
     if (tty) std::fprintf(stderr, "\n");
     writer.finish(summary);
     std::printf("%s\n", summary.brief().c_str());
-    if (frames) std::printf("frames: the renderer is not built yet; no frames drawn\n");
+    std::fflush(stdout);
+    draw_run(out_dir, sc, model, snapshots, frames, tty);
+    if (frames) std::printf("frames: %zu PNG files in %s\n", snapshots.size(), (fs::path(out_dir) / "frames").c_str());
     if (!summary.ok()) {
       error_line(summary.message);
       return 1;

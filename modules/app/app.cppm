@@ -1,9 +1,13 @@
 // lagrain.app — the commands behind the command line, callable from tests too: the last step of
 // the data flow, the only module that sees all the others.
 module;
+#include <filesystem>
 #include <string>
 #include <vector>
 export module lagrain.app;
+import lagrain.scene;
+import lagrain.assembly;
+import lagrain.continuation;
 
 export namespace lagrain::app {
 
@@ -12,5 +16,22 @@ int run(const std::string& scene_file, const std::string& out_dir, bool no_frame
 
 // `lagrain bench`: prints per-iteration timings of square membranes with the given side lengths.
 int bench(std::vector<int> sides, int repeats);
+
+}  // namespace lagrain::app
+
+namespace lagrain::app {
+
+// What the pictures of a run need of each step.
+struct Snapshot {
+  int step = 0;
+  double lambda = 0, reaction = 0, load_displacement = 0, stretch = 0, bend = 0, slide = 0;
+  int negative_eigenvalues = 0;
+  continuation::Event event = continuation::Event::none;
+  std::vector<double> u;
+};
+
+// Frames (when asked), path.png and energy.png of a run: camera and colour scale fixed over all steps.
+void draw_run(const std::filesystem::path& dir, const scene::Scene& scene, const assembly::Model& model,
+              const std::vector<Snapshot>& steps, bool frames, bool progress);
 
 }  // namespace lagrain::app

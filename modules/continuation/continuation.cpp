@@ -562,6 +562,7 @@ class Tracer {
     s.bend = sv.bend;
     s.slide = sv.slide;
     s.reaction = sv.reaction;
+    s.load_displacement = sv.load_displacement;
     s.iterations = sv.iterations;
     s.residual = sv.residual;
     s.negative_eigenvalues = sv.negative;

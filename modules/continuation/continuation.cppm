@@ -21,6 +21,7 @@ struct Step {
   double lambda = 0;
   double stretch = 0, bend = 0, slide = 0;  // energy parts
   double reaction = 0;                      // R = sum_p s_p ubar_p
+  double load_displacement = 0;             // f . u: the displacement lambda f works through
   int iterations = 0;                       // corrector iterations (linear solves) of this step
   double residual = 0;                      // relative residual |r_f| / max(|s_p|, |lambda f|, tiny)
   int negative_eigenvalues = 0;             // inertia of K_ff (zero eigenvalues not counted)

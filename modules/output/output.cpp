@@ -72,7 +72,8 @@ RunWriter::RunWriter(const fs::path& dir, const assembly::Model& model, const st
   write_atomic(dir / "model" / "loads.csv", l);
   write_atomic(dir / "scene.toml", scene_text);
 
-  path_csv_ = "step,lambda,energy,stretch,bend,slide,reaction,iterations,residual,negative_eigenvalues,event\n";
+  path_csv_ = "step,lambda,energy,stretch,bend,slide,reaction,iterations,residual,negative_eigenvalues,event,"
+              "load_displacement\n";
   write_atomic(dir / "path.csv", path_csv_);
 }
 
@@ -83,9 +84,10 @@ void RunWriter::add(const continuation::Step& s) {
     fmt::format_to(std::back_inserter(st), "{},{:.17g},{:.17g},{:.17g}\n", k, model_.grains[k].x + s.u[3 * k],
                    model_.grains[k].y + s.u[3 * k + 1], s.u[3 * k + 2]);
   write_atomic(dir_ / "states" / (step_name(s.step) + ".csv"), st);
-  path_csv_ += fmt::format("{},{},{},{},{},{},{},{},{},{},{}\n", s.step, number(s.lambda), number(s.energy()),
+  path_csv_ += fmt::format("{},{},{},{},{},{},{},{},{},{},{},{}\n", s.step, number(s.lambda), number(s.energy()),
                            number(s.stretch), number(s.bend), number(s.slide), number(s.reaction), s.iterations,
-                           number(s.residual), s.negative_eigenvalues, continuation::event_name(s.event));
+                           number(s.residual), s.negative_eigenvalues, continuation::event_name(s.event),
+                           number(s.load_displacement));
   write_atomic(dir_ / "path.csv", path_csv_);
 }
 

@@ -1,0 +1,178 @@
+// The pictures of a run: a PNG frame per step and the two charts, drawn after the path so that the
+// camera and the colour scale can be fixed over every step (frames then animate without jumping).
+module;
+#include <algorithm>
+#include <array>
+#include <cmath>
+#include <cstdio>
+#include <filesystem>
+#include <limits>
+#include <string>
+#include <vector>
+#include <fmt/format.h>
+module lagrain.app;
+import lagrain.scene;
+import lagrain.energies;
+import lagrain.assembly;
+import lagrain.continuation;
+import lagrain.output;
+import lagrain.render;
+
+namespace fs = std::filesystem;
+
+namespace lagrain::app {
+
+namespace {
+
+const char* field_label(scene::ColorField f) {
+  switch (f) {
+    case scene::ColorField::stretch: return "stretch energy per grain";
+    case scene::ColorField::bend: return "bending energy per grain";
+    case scene::ColorField::slide: return "sliding energy per grain";
+    case scene::ColorField::rotation: return "rotation (rad)";
+    default: return "energy per grain";
+  }
+}
+
+// Per grain: half of each of its pairs' energy (or of one part of it), or its rotation.
+std::vector<double> grain_values(const assembly::Model& m, const std::vector<double>& u, scene::ColorField field) {
+  const std::size_t n = m.grains.size();
+  std::vector<double> v(n, 0.0);
+  if (field == scene::ColorField::rotation) {
+    for (std::size_t k = 0; k < n; ++k) v[k] = u[3 * k + 2];
+    return v;
+  }
+  for (std::size_t p = 0; p < m.pairs.size(); ++p) {
+    const auto& pr = m.pairs[p];
+    const auto& gi = m.grains[pr.i];
+    const auto& gj = m.grains[pr.j];
+    const auto e = energies::energy(m.geometry[p], m.constants[p],
+                                    {gj.x + u[3 * pr.j] - gi.x - u[3 * pr.i], gj.y + u[3 * pr.j + 1] - gi.y - u[3 * pr.i + 1],
+                                     u[3 * pr.i + 2], u[3 * pr.j + 2]});
+    const double part = field == scene::ColorField::stretch ? e.stretch
+                        : field == scene::ColorField::bend  ? e.bend
+                        : field == scene::ColorField::slide ? e.slide
+                                                            : e.total();
+    v[pr.i] += 0.5 * part;
+    v[pr.j] += 0.5 * part;
+  }
+  return v;
+}
+
+constexpr std::array<std::uint8_t, 3> blue{31, 119, 180}, orange{255, 127, 14}, green{44, 160, 44},
+    red{214, 39, 40}, grey{90, 90, 90};
+
+// The equilibrium path: reaction against lambda under prescribed motion, lambda against the load's
+// displacement f.u under pure loads; stable parts solid, unstable dashed, critical points marked.
+render::Chart path_chart(const scene::Scene& sc, const assembly::Model& m, const std::vector<Snapshot>& steps) {
+  const bool moves = std::any_of(m.ubar.begin(), m.ubar.end(), [](double v) { return v != 0.0; });
+  render::Chart c;
+  c.title = sc.title.empty() ? "equilibrium path" : sc.title;
+  c.xlabel = moves ? "lambda" : "load displacement f.u";
+  c.ylabel = moves ? "reaction R" : "lambda";
+  render::Series stable{"stable", {}, {}, blue}, unstable{"unstable", {}, {}, orange, true};
+  render::Series limits{"limit point", {}, {}, red, false, false, true};
+  render::Series bifs{"bifurcation", {}, {}, green, false, false, true};
+  const double nan = std::numeric_limits<double>::quiet_NaN();
+  for (std::size_t k = 0; k < steps.size(); ++k) {
+    const auto& s = steps[k];
+    const double x = moves ? s.lambda : s.load_displacement, y = moves ? s.reaction : s.lambda;
+    const bool is_stable = s.negative_eigenvalues == 0;
+    // Each segment belongs to the stability of its far end; the other series gets a break.
+    if (k > 0 && (steps[k - 1].negative_eigenvalues == 0) != is_stable) {
+      const auto& p = steps[k - 1];
+      auto& to = is_stable ? stable : unstable;
+      to.x.push_back(moves ? p.lambda : p.load_displacement);
+      to.y.push_back(moves ? p.reaction : p.lambda);
+    }
+    (is_stable ? stable : unstable).x.push_back(x);
+    (is_stable ? stable : unstable).y.push_back(y);
+    (is_stable ? unstable : stable).x.push_back(nan);
+    (is_stable ? unstable : stable).y.push_back(nan);
+    if (s.event == continuation::Event::limit) limits.x.push_back(x), limits.y.push_back(y);
+    if (s.event == continuation::Event::bifurcation) bifs.x.push_back(x), bifs.y.push_back(y);
+  }
+  for (auto* series : {&stable, &unstable, &limits, &bifs})  // a legend names only what is drawn
+    if (std::any_of(series->x.begin(), series->x.end(), [](double v) { return std::isfinite(v); }))
+      c.series.push_back(*series);
+  return c;
+}
+
+render::Chart energy_chart(const std::vector<Snapshot>& steps) {
+  render::Chart c;
+  c.title = "energy parts";
+  c.xlabel = "lambda";
+  c.ylabel = "energy";
+  render::Series total{"total", {}, {}, grey}, st{"stretch", {}, {}, blue}, be{"bend", {}, {}, orange},
+      sl{"slide", {}, {}, green};
+  for (const auto& s : steps) {
+    for (auto* series : {&total, &st, &be, &sl}) series->x.push_back(s.lambda);
+    total.y.push_back(s.stretch + s.bend + s.slide);
+    st.y.push_back(s.stretch);
+    be.y.push_back(s.bend);
+    sl.y.push_back(s.slide);
+  }
+  c.series = {total, st, be, sl};
+  return c;
+}
+
+}  // namespace
+
+void draw_run(const fs::path& dir, const scene::Scene& sc, const assembly::Model& m, const std::vector<Snapshot>& steps,
+              bool frames, bool progress) {
+  render::Renderer renderer(sc.render.width, sc.render.height);
+  render::write_png(dir / "path.png", renderer.chart(path_chart(sc, m, steps)));
+  render::write_png(dir / "energy.png", renderer.chart(energy_chart(steps)));
+  if (!frames || steps.empty()) return;
+
+  // 1. One camera and one colour scale for the whole run.
+  render::View view;
+  view.xmin = view.ymin = std::numeric_limits<double>::infinity();
+  view.xmax = view.ymax = -view.xmin;
+  view.vmin = std::numeric_limits<double>::infinity();
+  view.vmax = -view.vmin;
+  view.label = field_label(sc.render.color);
+  std::vector<std::vector<double>> values;
+  for (const auto& s : steps) {
+    for (std::size_t k = 0; k < m.grains.size(); ++k) {
+      const double x = m.grains[k].x + s.u[3 * k], y = m.grains[k].y + s.u[3 * k + 1], r = m.grains[k].radius;
+      view.xmin = std::min(view.xmin, x - r);
+      view.xmax = std::max(view.xmax, x + r);
+      view.ymin = std::min(view.ymin, y - r);
+      view.ymax = std::max(view.ymax, y + r);
+    }
+    values.push_back(grain_values(m, s.u, sc.render.color));
+    for (double v : values.back()) {
+      view.vmin = std::min(view.vmin, v);
+      view.vmax = std::max(view.vmax, v);
+    }
+  }
+  if (sc.render.color != scene::ColorField::rotation) view.vmin = 0;  // energies start from zero
+  if (!(view.vmax > view.vmin)) view.vmax = view.vmin + 1;
+
+  // 2. The frames.
+  render::Frame f;
+  f.radius.resize(m.grains.size());
+  for (std::size_t k = 0; k < m.grains.size(); ++k) f.radius[k] = m.grains[k].radius;
+  for (const auto& p : m.pairs) f.bonds.push_back({p.i, p.j});
+  for (std::size_t k = 0; k < steps.size(); ++k) {
+    const auto& s = steps[k];
+    f.x.resize(m.grains.size());
+    f.y.resize(m.grains.size());
+    f.rotation.resize(m.grains.size());
+    for (std::size_t g = 0; g < m.grains.size(); ++g) {
+      f.x[g] = m.grains[g].x + s.u[3 * g];
+      f.y[g] = m.grains[g].y + s.u[3 * g + 1];
+      f.rotation[g] = s.u[3 * g + 2];
+    }
+    f.value = values[k];
+    const std::string event = s.event == continuation::Event::none ? "" : fmt::format("   {}", continuation::event_name(s.event));
+    f.caption = fmt::format("{}{}step {}   lambda = {:.6g}{}{}", sc.title, sc.title.empty() ? "" : "   ", s.step,
+                            s.lambda, s.negative_eigenvalues > 0 ? "   unstable" : "", event);
+    render::write_png(dir / "frames" / (output::step_name(s.step) + ".png"), renderer.draw(f, view));
+    if (progress) std::fprintf(stderr, "\r  frame %zu / %zu", k + 1, steps.size());
+  }
+  if (progress) std::fprintf(stderr, "\n");
+}
+
+}  // namespace lagrain::app
