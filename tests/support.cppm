@@ -43,10 +43,13 @@ struct Check {
 
 // Re-evaluates a state (all 3n unknowns) from the pair law alone: forces summed pair by pair,
 // loads subtracted, the residual on free components, reactions on prescribed ones.
-inline Check check_state(const assembly::Model& m, const std::vector<double>& u, double lambda) {
+// Pairs with active[p] == 0 (failed) are left out; an empty mask means all.
+inline Check check_state(const assembly::Model& m, const std::vector<double>& u, double lambda,
+                         const std::vector<char>& active = {}) {
   std::vector<double> force(m.dofs(), 0.0);
   Check c;
   for (std::size_t p = 0; p < m.pairs.size(); ++p) {
+    if (!active.empty() && !active[p]) continue;
     const auto& pr = m.pairs[p];
     const auto& gi = m.grains[pr.i];
     const auto& gj = m.grains[pr.j];

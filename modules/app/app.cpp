@@ -67,7 +67,7 @@ int run(const std::string& scene_file, const std::string& out_dir, bool no_frame
     auto observer = [&](const continuation::Step& s) {
       writer.add(s);
       snapshots.push_back({s.step, s.lambda, s.reaction, s.load_displacement, s.stretch, s.bend, s.slide,
-                           s.negative_eigenvalues, s.event, frames ? s.u : std::vector<double>{}});
+                           s.negative_eigenvalues, s.event, s.broken, frames ? s.u : std::vector<double>{}});
       if (tty)
         std::fprintf(stderr, "\r  step %5d  lambda %-12.6g  iterations %2d  negative eigenvalues %d  %-12s", s.step,
                      s.lambda, s.iterations, s.negative_eigenvalues, continuation::event_name(s.event));

@@ -27,6 +27,7 @@ struct Snapshot {
   double lambda = 0, reaction = 0, load_displacement = 0, stretch = 0, bend = 0, slide = 0;
   int negative_eigenvalues = 0;
   continuation::Event event = continuation::Event::none;
+  std::vector<int> broken;  // pairs that failed into this step
   std::vector<double> u;
 };
 

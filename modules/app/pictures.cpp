@@ -35,7 +35,8 @@ const char* field_label(scene::ColorField f) {
 }
 
 // Per grain: half of each of its pairs' energy (or of one part of it), or its rotation.
-std::vector<double> grain_values(const assembly::Model& m, const std::vector<double>& u, scene::ColorField field) {
+std::vector<double> grain_values(const assembly::Model& m, const std::vector<double>& u, scene::ColorField field,
+                                 const std::vector<std::uint8_t>& broken) {
   const std::size_t n = m.grains.size();
   std::vector<double> v(n, 0.0);
   if (field == scene::ColorField::rotation) {
@@ -43,6 +44,7 @@ std::vector<double> grain_values(const assembly::Model& m, const std::vector<dou
     return v;
   }
   for (std::size_t p = 0; p < m.pairs.size(); ++p) {
+    if (broken[p]) continue;
     const auto& pr = m.pairs[p];
     const auto& gi = m.grains[pr.i];
     const auto& gj = m.grains[pr.j];
@@ -133,7 +135,9 @@ void draw_run(const fs::path& dir, const scene::Scene& sc, const assembly::Model
   view.vmax = -view.vmin;
   view.label = field_label(sc.render.color);
   std::vector<std::vector<double>> values;
+  std::vector<std::uint8_t> broken(m.pairs.size(), 0);
   for (const auto& s : steps) {
+    for (int p : s.broken) broken[p] = 1;
     for (std::size_t k = 0; k < m.grains.size(); ++k) {
       const double x = m.grains[k].x + s.u[3 * k], y = m.grains[k].y + s.u[3 * k + 1], r = m.grains[k].radius;
       view.xmin = std::min(view.xmin, x - r);
@@ -141,7 +145,7 @@ void draw_run(const fs::path& dir, const scene::Scene& sc, const assembly::Model
       view.ymin = std::min(view.ymin, y - r);
       view.ymax = std::max(view.ymax, y + r);
     }
-    values.push_back(grain_values(m, s.u, sc.render.color));
+    values.push_back(grain_values(m, s.u, sc.render.color, broken));
     for (double v : values.back()) {
       view.vmin = std::min(view.vmin, v);
       view.vmax = std::max(view.vmax, v);
@@ -155,8 +159,10 @@ void draw_run(const fs::path& dir, const scene::Scene& sc, const assembly::Model
   f.radius.resize(m.grains.size());
   for (std::size_t k = 0; k < m.grains.size(); ++k) f.radius[k] = m.grains[k].radius;
   for (const auto& p : m.pairs) f.bonds.push_back({p.i, p.j});
+  f.broken.assign(m.pairs.size(), 0);
   for (std::size_t k = 0; k < steps.size(); ++k) {
     const auto& s = steps[k];
+    for (int p : s.broken) f.broken[p] = 1;  // broken for good from this step on
     f.x.resize(m.grains.size());
     f.y.resize(m.grains.size());
     f.rotation.resize(m.grains.size());

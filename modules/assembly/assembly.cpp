@@ -31,7 +31,112 @@ bool Model::loaded() const {
 
 void apply_prescribed(const Model& model, double lambda, std::vector<double>& u) {
   for (std::size_t p = 0; p < model.prescribed_dofs.size(); ++p)
-    u[model.prescribed_dofs[p]] = lambda * model.ubar[p];
+    u[model.prescribed_dofs[p]] = model.u0[p] + lambda * model.ubar[p];
+}
+
+Support rigid_support(const Model& m, const std::vector<char>& active) {
+  const int n = static_cast<int>(m.grains.size());
+  std::vector<int> root(n);
+  for (int k = 0; k < n; ++k) root[k] = k;
+  const auto find = [&](int k) {
+    while (root[k] != k) k = root[k] = root[root[k]];
+    return k;
+  };
+  for (std::size_t p = 0; p < m.pairs.size(); ++p)
+    if (active[p]) {
+      const int a = find(m.pairs[p].i), b = find(m.pairs[p].j);
+      root[std::max(a, b)] = std::min(a, b);  // the smallest id names the cluster
+    }
+  Support s;
+  s.cluster.resize(n);
+  std::vector<std::array<double, 3>> centre(n, {0, 0, 0});
+  for (int k = 0; k < n; ++k) {
+    s.cluster[k] = find(k);
+    auto& c = centre[s.cluster[k]];
+    c[0] += m.grains[k].x, c[1] += m.grains[k].y, c[2] += 1;
+  }
+  // A prescribed component of grain k sees the rigid motion (tx, ty, theta) of its cluster through
+  // one row: x -> (1, 0, -(Y - Yc)), y -> (0, 1, X - Xc), rotation -> (0, 0, r) (r: radians to length).
+  const auto row = [&](int dof) {
+    const int k = dof / 3, r = s.cluster[k];
+    const double X = m.grains[k].x - centre[r][0] / centre[r][2], Y = m.grains[k].y - centre[r][1] / centre[r][2];
+    return dof % 3 == 0 ? std::array<double, 3>{1, 0, -Y}
+         : dof % 3 == 1 ? std::array<double, 3>{0, 1, X}
+                        : std::array<double, 3>{0, 0, m.length_scale};
+  };
+  // Per cluster, an orthonormal basis of the rows seen so far (Gram-Schmidt): held at rank 3.
+  std::vector<std::array<std::array<double, 3>, 3>> basis(n);
+  std::vector<int> rank(n, 0);
+  const auto add = [&](int r, std::array<double, 3> v) {
+    if (rank[r] == 3) return false;
+    const double size = std::sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2]);
+    for (int b = 0; b < rank[r]; ++b) {
+      const auto& e = basis[r][b];
+      const double c = v[0] * e[0] + v[1] * e[1] + v[2] * e[2];
+      for (int i = 0; i < 3; ++i) v[i] -= c * e[i];
+    }
+    const double left = std::sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2]);
+    if (left <= 1e-9 * size) return false;
+    for (int i = 0; i < 3; ++i) v[i] /= left;
+    basis[r][rank[r]++] = v;
+    return true;
+  };
+  std::vector<char> has_free(n, 0);
+  for (int d = 0; d < m.dofs(); ++d) {
+    if (m.free_index[d] >= 0) has_free[s.cluster[d / 3]] = 1;
+    else add(s.cluster[d / 3], row(d));
+  }
+  // The grain nearest each centroid (lowest id on ties) takes the missing modes, in x, y, rotation order.
+  std::vector<int> nearest(n, -1);
+  std::vector<double> best(n, INFINITY);
+  for (int k = 0; k < n; ++k) {
+    const int r = s.cluster[k];
+    const double dx = m.grains[k].x - centre[r][0] / centre[r][2], dy = m.grains[k].y - centre[r][1] / centre[r][2];
+    if (dx * dx + dy * dy < best[r]) best[r] = dx * dx + dy * dy, nearest[r] = k;
+  }
+  for (int r = 0; r < n; ++r) {
+    if (s.cluster[r] != r || !has_free[r] || rank[r] == 3) continue;
+    for (int c = 0; c < 3 && rank[r] < 3; ++c) {
+      const int d = 3 * nearest[r] + c;
+      if (m.free_index[d] >= 0 && add(r, row(d))) s.pins.push_back(d);
+    }
+    // The nearest grain may already be prescribed in the missing directions: any free one will do.
+    for (int d = 0; d < m.dofs() && rank[r] < 3; ++d)
+      if (s.cluster[d / 3] == r && m.free_index[d] >= 0 && add(r, row(d))) s.pins.push_back(d);
+  }
+  std::sort(s.pins.begin(), s.pins.end());
+  return s;
+}
+
+void freeze(Model& m, const std::vector<int>& pins, const std::vector<double>& u) {
+  std::vector<char> frozen(m.dofs(), 0);
+  for (int d : pins) frozen[d] = m.free_index[d] >= 0;
+  std::vector<int> dofs;
+  std::vector<double> ubar, u0;
+  std::size_t q = 0;
+  for (int d = 0; d < m.dofs(); ++d) {
+    if (q < m.prescribed_dofs.size() && m.prescribed_dofs[q] == d) {
+      dofs.push_back(d);
+      ubar.push_back(m.ubar[q]);
+      u0.push_back(m.u0[q]);
+      ++q;
+    } else if (frozen[d]) {
+      dofs.push_back(d);
+      ubar.push_back(0.0);
+      u0.push_back(u[d]);
+    }
+  }
+  m.prescribed_dofs = std::move(dofs);
+  m.ubar = std::move(ubar);
+  m.u0 = std::move(u0);
+  m.free_dofs.clear();
+  for (int d = 0; d < m.dofs(); ++d) {
+    m.free_index[d] = -1;
+    if (!std::binary_search(m.prescribed_dofs.begin(), m.prescribed_dofs.end(), d)) {
+      m.free_index[d] = static_cast<int>(m.free_dofs.size());
+      m.free_dofs.push_back(d);
+    }
+  }
 }
 
 Model build_model(const scene::Scene& scene) {
@@ -66,6 +171,24 @@ Model build_model(const scene::Scene& scene) {
   }
   m.force_scale = 1e-3 * (kmax > 0 ? kmax : 1.0) * m.length_scale;
 
+  // Failure thresholds: a generator of their own, four factors per pair whatever is scattered.
+  const auto& fo = scene.failure;
+  if (fo.any()) {
+    std::mt19937_64 frng(fo.scatter.seed);
+    const double amp = fo.scatter.amplitude;
+    m.stretch_both_signs = fo.both_signs;
+    for (std::size_t p = 0; p < m.pairs.size(); ++p) {
+      double f[4];
+      for (double& v : f) v = 1 + amp * (2 * unit_uniform(frng) - 1);
+      PairLimits l;
+      if (fo.stretch) l.stretch = *fo.stretch * (fo.scatter.stretch ? f[0] : 1);
+      if (fo.slide) l.slide = *fo.slide * (fo.scatter.slide ? f[1] : 1);
+      if (fo.bend) l.bend = *fo.bend * (fo.scatter.bend ? f[2] : 1);
+      if (fo.energy) l.energy = *fo.energy * (fo.scatter.energy ? f[3] : 1);
+      m.limits.push_back(l);
+    }
+  }
+
   // Prescribed components: a later constraint may repeat an earlier value, not contradict it.
   const int N = 3 * n;
   std::vector<double> value(N, 0.0);
@@ -91,6 +214,7 @@ Model build_model(const scene::Scene& scene) {
     if (set_by[dof]) {
       m.prescribed_dofs.push_back(dof);
       m.ubar.push_back(value[dof]);
+      m.u0.push_back(0.0);
     } else {
       m.free_index[dof] = static_cast<int>(m.free_dofs.size());
       m.free_dofs.push_back(dof);

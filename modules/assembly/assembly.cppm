@@ -5,6 +5,7 @@
 // bitwise independent of the thread count), with no allocation per call.
 module;
 #include <array>
+#include <cmath>
 #include <cstdint>
 #include <string>
 #include <vector>
@@ -20,6 +21,11 @@ export namespace lagrain::assembly {
 enum Component : int { x = 0, y = 1, rotation = 2 };
 inline constexpr const char* component_name(int c) { return c == 0 ? "x" : c == 1 ? "y" : "rotation"; }
 
+// Failure thresholds of one pair (infinite: the criterion is off).
+struct PairLimits {
+  double stretch = INFINITY, slide = INFINITY, bend = INFINITY, energy = INFINITY;
+};
+
 struct Model {
   std::vector<geometry::Grain> grains;
   std::vector<geometry::Pair> pairs;
@@ -28,7 +34,10 @@ struct Model {
   std::vector<int> free_index;       // per unknown: its index among the free ones, or -1
   std::vector<int> free_dofs;        // free index -> unknown
   std::vector<int> prescribed_dofs;  // prescribed unknowns, ascending
-  std::vector<double> ubar;          // per prescribed unknown: u_p = lambda * ubar
+  std::vector<double> ubar;          // per prescribed unknown: u_p = u0 + lambda * ubar
+  std::vector<double> u0;            // per prescribed unknown: its value at lambda = 0 (frozen grains)
+  std::vector<PairLimits> limits;    // per pair, after scatter; empty when nothing can fail
+  bool stretch_both_signs = false;   // compression reaching the stretch threshold breaks too
   std::vector<double> load;          // per unknown: external load per unit lambda
   double length_scale = 1;           // mean radius: weighs rotations in norms
   double force_scale = 1;            // 1e-3 max(a, c, b/r^2) r: the force of a strain of r/1000,
@@ -77,7 +86,20 @@ class Assembler {
   std::vector<double> kfp_ubar_;         // K_fp ubar on all unknowns
 };
 
-// The prescribed unknowns at lambda: u_p = lambda * ubar_p, written into u.
+// The prescribed unknowns at lambda: u_p = u0_p + lambda * ubar_p, written into u.
 void apply_prescribed(const Model& model, double lambda, std::vector<double>& u);
+
+// The clusters of the interaction graph (pairs with active[p]) and, for those whose rigid-body
+// motions the prescribed components do not all hold, the fewest free components that would: for
+// each missing mode, one component of the grain nearest the cluster's centroid.
+struct Support {
+  std::vector<int> cluster;  // per grain: its cluster (the smallest grain id in it)
+  std::vector<int> pins;     // free unknowns to prescribe, ascending
+};
+Support rigid_support(const Model& model, const std::vector<char>& active);
+
+// Makes these free unknowns prescribed at their values in u (u0 = u, ubar = 0): a cluster cut loose
+// is held where it is without stressing it.
+void freeze(Model& model, const std::vector<int>& dofs, const std::vector<double>& u);
 
 }  // namespace lagrain::assembly

@@ -3,10 +3,12 @@ module;
 #include <chrono>
 #include <cmath>
 #include <functional>
+#include <memory>
 #include <string>
 #include <vector>
 #include <fmt/format.h>
 module lagrain.continuation;
+import lagrain.energies;
 
 namespace lagrain::continuation {
 
@@ -34,10 +36,11 @@ std::string Summary::brief() const {
   std::string crit;
   int limits = 0, bifs = 0;
   for (const auto& c : critical) (c.type == Event::limit ? limits : bifs) += 1;
+  const std::string failures = broken.empty() ? "" : fmt::format(", {} failed interactions", broken.size());
   return fmt::format("{}: {} — {} steps to lambda = {:.6g}, {} iterations, {} cut-backs, {} limit / {} "
-                     "bifurcation points, {:.3g} s",
+                     "bifurcation points{}, {:.3g} s",
                      method, ok() ? "reached lambda_end" : message, steps, final_lambda, iterations, cutbacks,
-                     limits, bifs, total_seconds);
+                     limits, bifs, failures, total_seconds);
 }
 
 std::string Summary::full() const {
@@ -67,6 +70,13 @@ std::string Summary::full() const {
   row("numeric factorisation", fmt::format("{:.4f}", factorize_seconds));
   row("solves", fmt::format("{:.4f}", solve_seconds));
   row("total", fmt::format("{:.4f}", total_seconds));
+  s += "\nFailure\n";
+  row("interactions failed", fmt::format("{}", broken.size()));
+  row("components pinned", fmt::format("{} (holding clusters cut loose)", pinned));
+  if (std::isfinite(band_angle)) {
+    row("band orientation", fmt::format("{:.1f} degrees from x", band_angle));
+    row("band width", fmt::format("{:.3g} (uniform band of the same spread)", band_width));
+  }
   s += "\nCritical points\n";
   if (critical.empty()) s += "  none\n";
   for (const auto& c : critical)
@@ -110,17 +120,15 @@ int sign(double v) { return v > 0 ? 1 : v < 0 ? -1 : 0; }
 class Tracer {
  public:
   Tracer(const assembly::Model& model, const scene::PathOptions& options, const Observer& observer)
-      : m_(model), o_(options), observer_(observer), asm_(model), riks_(options.method == scene::Method::riks),
-        dir_(options.lambda_end > 0 ? 1 : -1) {
-    weight_.resize(m_.free());
-    for (int f = 0; f < m_.free(); ++f)  // rotations weighed by the mean radius: metres and radians do not mix
-      weight_[f] = m_.free_dofs[f] % 3 == 2 ? m_.length_scale * m_.length_scale : 1.0;
+      : m_(model), o_(options), observer_(observer), riks_(options.method == scene::Method::riks),
+        dir_(options.lambda_end > 0 ? 1 : -1), active_(model.pairs.size(), 1) {
+    rebuild();
     summary_.method = riks_ ? "riks" : "newton";
     summary_.grains = static_cast<int>(m_.grains.size());
     summary_.pairs = static_cast<int>(m_.pairs.size());
     summary_.unknowns = m_.dofs();
     summary_.free = m_.free();
-    summary_.colours = asm_.colours();
+    summary_.colours = asm_->colours();
     summary_.lambda_end = o_.lambda_end;
     summary_.tolerance = o_.tolerance;
     summary_.initial_step = o_.step;
@@ -151,18 +159,40 @@ class Tracer {
  private:
   // ---- evaluation and linear algebra ----
 
+  // Assembler, solver and norm weights for the current free/prescribed split (again after pinning).
+  void rebuild() {
+    if (solver_) {
+      const auto& st = solver_->stats();
+      past_.analyze_seconds += st.analyze_seconds;
+      past_.factorize_seconds += st.factorize_seconds;
+      past_.solve_seconds += st.solve_seconds;
+      past_.factorizations += st.factorizations;
+      past_.solves += st.solves;
+    }
+    asm_ = std::make_unique<assembly::Assembler>(m_);
+    solver_ = std::make_unique<linalg::SparseSolver>();
+    weight_.resize(m_.free());
+    for (int f = 0; f < m_.free(); ++f)  // rotations weighed by the mean radius: metres and radians do not mix
+      weight_[f] = m_.free_dofs[f] % 3 == 2 ? m_.length_scale * m_.length_scale : 1.0;
+    mode_.clear();
+  }
+
   // Evaluates residual, K_ff and dr/dlambda at x; false if anything is not finite.
   bool evaluate(Point& x) {
     const auto t = Clock::now();
     assembly::apply_prescribed(m_, x.lambda, x.u);
-    asm_.evaluate(x.u, x.lambda, true, ev_);
+    asm_->evaluate(x.u, x.lambda, true, ev_);
     summary_.assemble_seconds += std::chrono::duration<double>(Clock::now() - t).count();
     return std::isfinite(ev_.residual_norm) && std::isfinite(ev_.energy());
   }
 
   linalg::FactorStatus factorize() {
-    const auto s = solver_.factorize(asm_.matrix());
-    negative_ = solver_.negative_eigenvalues();
+    if (m_.free() == 0) {  // everything prescribed (an assembly failed to pieces): nothing to factorise
+      negative_ = 0;
+      return linalg::FactorStatus::positive_definite;
+    }
+    const auto s = solver_->factorize(asm_->matrix());
+    negative_ = solver_->negative_eigenvalues();
     return s;
   }
 
@@ -178,7 +208,7 @@ class Tracer {
     rhs_.resize(ev_.dr_dlambda.size());
     for (std::size_t f = 0; f < rhs_.size(); ++f) rhs_[f] = -ev_.dr_dlambda[f];
     std::vector<double> v;
-    solver_.solve(rhs_, v);
+    solver_->solve(rhs_, v);
     return v;
   }
 
@@ -223,7 +253,7 @@ class Tracer {
     std::vector<double> y;
     double estimate = 0;
     for (int it = 0; it < 60; ++it) {
-      solver_.solve(mode, y);
+      solver_->solve(mode, y);
       const double vy = linalg::dot(mode, y);
       const double next = 1.0 / vy;
       n = linalg::norm(y);
@@ -232,7 +262,7 @@ class Tracer {
       estimate = next;
     }
     std::vector<double> Kv(nf);
-    asm_.matrix().multiply(mode.data(), Kv.data());
+    asm_->matrix().multiply(mode.data(), Kv.data());
     return linalg::dot(mode, Kv);  // Rayleigh quotient of the converged vector
   }
 
@@ -257,7 +287,7 @@ class Tracer {
       if (factorize() == linalg::FactorStatus::singular) return false;
       rhs_.resize(ev_.residual.size());
       for (std::size_t f = 0; f < rhs_.size(); ++f) rhs_[f] = -ev_.residual[f];
-      solver_.solve(rhs_, du_);
+      solver_->solve(rhs_, du_);
       double dl = 0;
       if (plane) {
         const auto v = velocity();
@@ -458,6 +488,169 @@ class Tracer {
     return n;
   }
 
+  // ---- failure of interactions ----
+
+  struct Overload {
+    double ratio = 0;  // largest measure / threshold of the pair
+    int pair = -1;
+    const char* criterion = "none";
+  };
+
+  // The most loaded pair that can still fail at u; with `hits`, also every pair at >= at_least.
+  Overload overload(const std::vector<double>& u, std::vector<Overload>* hits = nullptr,
+                    double at_least = INFINITY) const {
+    Overload worst;
+    for (std::size_t p = 0; p < m_.pairs.size(); ++p) {
+      if (!active_[p]) continue;
+      const auto& pr = m_.pairs[p];
+      const auto& gi = m_.grains[pr.i];
+      const auto& gj = m_.grains[pr.j];
+      const energies::PairState st{gj.x + u[3 * pr.j] - gi.x - u[3 * pr.i],
+                                   gj.y + u[3 * pr.j + 1] - gi.y - u[3 * pr.i + 1], u[3 * pr.i + 2], u[3 * pr.j + 2]};
+      const auto& L = m_.limits[p];
+      const auto e = energies::strains(m_.geometry[p], st);
+      Overload o{0, static_cast<int>(p), "none"};
+      const auto consider = [&](double measure, double limit, const char* name) {
+        if (std::isfinite(limit) && measure / limit > o.ratio) o = {measure / limit, static_cast<int>(p), name};
+      };
+      consider(m_.stretch_both_signs ? std::abs(e.stretch) : e.stretch, L.stretch, "stretch");
+      consider(std::abs(e.slide), L.slide, "slide");
+      consider(std::abs(e.bend), L.bend, "bend");
+      if (std::isfinite(L.energy)) consider(energies::energy(m_.geometry[p], m_.constants[p], st).total(), L.energy, "energy");
+      if (hits && o.ratio >= at_least) hits->push_back(o);
+      if (o.ratio > worst.ratio) worst = o;
+    }
+    return worst;
+  }
+
+  // The first threshold reached between s0 (below) and s1 (at or over): regula falsi (Illinois) on
+  // the largest ratio minus one, until |lambda_a - lambda_b| <= 1e-7 |lambda|.
+  Solved locate_failure(const Solved& s0, const Tangent& t0, double ds, Solved s1) {
+    double a = 0, b = ds, fa = overload(s0.x.u).ratio - 1, fb = overload(s1.x.u).ratio - 1;
+    Solved sa, sb = std::move(s1);
+    int side = 0;
+    for (int it = 0; it < 100; ++it) {
+      const double la = a == 0 ? s0.x.lambda : sa.x.lambda;
+      if (std::abs(sb.x.lambda - la) <= 1e-7 * lambda_scale(sb.x.lambda) || fb <= 1e-12) break;
+      double c = b - fb * (b - a) / (fb - fa);
+      if (!(c > a && c < b)) c = 0.5 * (a + b);
+      Solved sc;
+      if (!advance(s0, t0, c, false, sc) || sc.singular) break;
+      const double fc = overload(sc.x.u).ratio - 1;
+      if (fc >= 0) {
+        b = c, fb = fc, sb = std::move(sc);
+        if (side == -1) fa *= 0.5;
+        side = -1;
+      } else {
+        a = c, fa = fc, sa = std::move(sc);
+        if (side == 1) fb *= 0.5;
+        side = 1;
+      }
+    }
+    return a > 0 && -fa < fb ? sa : sb;
+  }
+
+  // Tangent components follow their unknowns when the free set changes.
+  Tangent remap(const Tangent& t, const std::vector<int>& old_free_dofs) const {
+    Tangent r{std::vector<double>(m_.free(), 0.0), t.lambda};
+    for (std::size_t f = 0; f < old_free_dofs.size(); ++f)
+      if (const int g = m_.free_index[old_free_dofs[f]]; g >= 0) r.u[g] = t.u[f];
+    return r;
+  }
+
+  // From the located state sc: the pairs at their threshold fail; equilibrium is found again at the
+  // same lambda by ramping their stiffness to zero (so a brittle break needs no dynamic jump), clusters
+  // cut loose are pinned in their free rigid modes, and pairs the new state overloads fail in turn
+  // (worst first) until none is. Each settled state is recorded with event = failure.
+  bool settle(Solved& cur, Tangent& t0, std::string& why) {
+    std::vector<Overload> hits;
+    overload(cur.x.u, &hits, 1 - 1e-6);
+    while (!hits.empty()) {
+      std::vector<energies::PairConstants> k;
+      for (const auto& h : hits) {
+        active_[h.pair] = 0;
+        k.push_back(m_.constants[h.pair]);
+      }
+      Point x = cur.x;
+      double tau = 0, dtau = 1;
+      int its = 0;
+      std::vector<double> hist;
+      bool pinned = false;
+      while (tau < 1) {
+        const double next = std::min(1.0, tau + dtau);
+        for (std::size_t h = 0; h < hits.size(); ++h)
+          m_.constants[hits[h].pair] = {(1 - next) * k[h].a, (1 - next) * k[h].b, (1 - next) * k[h].c};
+        if (next == 1 && !pinned) {
+          pinned = true;
+          const auto support = assembly::rigid_support(m_, active_);
+          if (!support.pins.empty()) {
+            const auto old_free = m_.free_dofs;
+            assembly::freeze(m_, support.pins, x.u);
+            summary_.pinned += static_cast<int>(support.pins.size());
+            rebuild();
+            t0 = remap(t0, old_free);
+          }
+        }
+        Point y = x;
+        hist.clear();
+        if (correct(y, nullptr, its, hist)) {
+          x = std::move(y);
+          tau = next;
+          dtau = std::min(1.0, 2 * dtau);
+        } else if ((dtau *= 0.5) < 1.0 / 1024) {
+          why = fmt::format("after pair {} failed at lambda = {:.17g}, no equilibrium was found with its stiffness "
+                            "ramped down to {:.3g} of its value",
+                            hits[0].pair, cur.x.lambda, 1 - tau);
+          return false;
+        }
+      }
+      Solved out;
+      out.x = std::move(x);
+      out.iterations = its;
+      out.history = std::move(hist);
+      keep(out);
+      out.singular = factorize() == linalg::FactorStatus::singular;
+      out.negative = negative_;
+      out.t = t0;
+      if (!out.singular && m_.free() > 0) {
+        out.t = normalised({velocity(), 1.0});
+        if (mdot(out.t, t0) < 0) flip(out.t);
+      }
+      std::vector<std::pair<int, std::string>> broken;
+      for (const auto& h : hits) broken.push_back({h.pair, h.criterion});
+      if (!record(out, Event::failure, 0, "", broken)) return false;
+      cur = std::move(out);
+      hits.clear();
+      const Overload worst = overload(cur.x.u, &hits, 1.0);  // the cascade: the worst first
+      std::erase_if(hits, [&](const Overload& h) { return h.ratio < worst.ratio * (1 - 1e-6); });
+    }
+    return true;
+  }
+
+  // Principal direction and spread of the broken pairs' reference midpoints.
+  void measure_band() {
+    const auto& b = summary_.broken;
+    if (b.size() < 3) return;
+    double mx = 0, my = 0;
+    for (const auto& x : b) {
+      mx += 0.5 * (m_.grains[m_.pairs[x.pair].i].x + m_.grains[m_.pairs[x.pair].j].x);
+      my += 0.5 * (m_.grains[m_.pairs[x.pair].i].y + m_.grains[m_.pairs[x.pair].j].y);
+    }
+    mx /= b.size(), my /= b.size();
+    double sxx = 0, syy = 0, sxy = 0;
+    for (const auto& x : b) {
+      const double dx = 0.5 * (m_.grains[m_.pairs[x.pair].i].x + m_.grains[m_.pairs[x.pair].j].x) - mx;
+      const double dy = 0.5 * (m_.grains[m_.pairs[x.pair].i].y + m_.grains[m_.pairs[x.pair].j].y) - my;
+      sxx += dx * dx, syy += dy * dy, sxy += dx * dy;
+    }
+    sxx /= b.size(), syy /= b.size(), sxy /= b.size();
+    const double angle = 0.5 * std::atan2(2 * sxy, sxx - syy);  // principal axis
+    const double across = std::max(0.0, 0.5 * (sxx + syy) - std::sqrt(0.25 * (sxx - syy) * (sxx - syy) + sxy * sxy));
+    summary_.band_angle = angle * 180 / M_PI;
+    if (summary_.band_angle <= -90) summary_.band_angle += 180;
+    summary_.band_width = std::sqrt(12 * across);  // a uniform band of width w has variance w^2/12
+  }
+
   // ---- the path ----
 
   Summary follow(Solved s0) {
@@ -491,6 +684,21 @@ class Tracer {
                       fmt::format("K_ff is singular at lambda = {:.17g} (step {}): the path cannot be continued "
                                   "from there",
                                   s1.x.lambda, step_ - 1));
+      }
+      if (!m_.limits.empty() && overload(s1.x.u).ratio >= 1) {
+        // A pair reaches its threshold within the step: cut it back to where it first does.
+        Solved sc = locate_failure(s0, t0, ds, std::move(s1));
+        if (!record(sc, Event::none, arc(s0, sc))) return stopped(sc);
+        std::string why;
+        t0 = sc.t;
+        if (!settle(sc, t0, why)) return why.empty() ? stopped(sc) : finish(Termination::no_convergence, why);
+        if (m_.free() == 0) return all_prescribed(sc);
+        t0 = sc.t;
+        neg_ref = sc.negative;
+        lambda_sign = sign(sc.t.lambda);
+        refinements = 0;
+        s0 = std::move(sc);
+        continue;
       }
       Event event = Event::none;
       if (!fresh_branch) {
@@ -554,8 +762,14 @@ class Tracer {
     return std::sqrt(mdot(d, d) / s0_);
   }
 
-  bool record(const Solved& sv, Event event, double ds, const char* branch = "") {
+  bool record(const Solved& sv, Event event, double ds, const char* branch = "",
+              const std::vector<std::pair<int, std::string>>& broken = {}) {
     Step s;
+    for (const auto& [pair, criterion] : broken) {
+      s.broken.push_back(pair);
+      s.criteria.push_back(criterion);
+      summary_.broken.push_back({pair, step_, sv.x.lambda, criterion});
+    }
     s.step = step_;
     s.lambda = sv.x.lambda;
     s.stretch = sv.stretch;
@@ -580,31 +794,46 @@ class Tracer {
     return observer_ ? observer_(s) : true;
   }
 
+  // Failure left no free unknown: the rest of the path is the prescribed motion alone.
+  Summary all_prescribed(Solved s) {
+    s.x.lambda = o_.lambda_end;
+    evaluate(s.x);
+    keep(s);
+    s.negative = 0;
+    if (!record(s, Event::none, 0)) return stopped(s);
+    return finish(Termination::reached_end,
+                  fmt::format("every remaining unknown is prescribed or pinned after failures; the path reached "
+                              "lambda_end = {:.17g}", o_.lambda_end));
+  }
+
   Summary stopped(const Solved& s) { return finish(Termination::stopped, fmt::format("stopped at lambda = {:.17g}", s.x.lambda)); }
 
   Summary finish(Termination t, std::string message) {
     summary_.termination = t;
     summary_.message = std::move(message);
-    const auto& st = solver_.stats();
-    summary_.analyze_seconds = st.analyze_seconds;
-    summary_.factorize_seconds = st.factorize_seconds;
-    summary_.solve_seconds = st.solve_seconds;
-    summary_.factorizations = st.factorizations;
-    summary_.solves = st.solves;
+    const auto& st = solver_->stats();
+    summary_.analyze_seconds = past_.analyze_seconds + st.analyze_seconds;
+    summary_.factorize_seconds = past_.factorize_seconds + st.factorize_seconds;
+    summary_.solve_seconds = past_.solve_seconds + st.solve_seconds;
+    summary_.factorizations = past_.factorizations + st.factorizations;
+    summary_.solves = past_.solves + st.solves;
+    measure_band();
     summary_.factor_nonzeros = st.factor_nonzeros;
     summary_.ordering = st.ordering;
     summary_.total_seconds = std::chrono::duration<double>(Clock::now() - start_).count();
     return summary_;
   }
 
-  const assembly::Model& m_;
+  assembly::Model m_;  // a copy: failure removes pairs and pins what it cuts loose
   const scene::PathOptions& o_;
   const Observer& observer_;
-  assembly::Assembler asm_;
-  linalg::SparseSolver solver_;
+  std::unique_ptr<assembly::Assembler> asm_;
+  std::unique_ptr<linalg::SparseSolver> solver_;
+  linalg::SolverStats past_;  // of solvers replaced after pinning
   assembly::Evaluation ev_;
   const bool riks_;
   const int dir_;
+  std::vector<char> active_;  // per pair: not failed
   std::vector<double> weight_, rhs_, du_, mode_;
   double psi2_ = 1, s0_ = 1, arc_ = 0;
   Tangent tangent_;

@@ -2,6 +2,7 @@
 // in the hyperplane normal to the predictor) and plain load control for comparison. Every
 // converged step is handed to an observer as it is found, so a failure loses nothing.
 module;
+#include <cmath>
 #include <functional>
 #include <string>
 #include <vector>
@@ -29,6 +30,8 @@ struct Step {
   double arc_length = 0;                    // cumulative, in the scaled norm (see README)
   double dlambda_ds = 0;                    // lambda component of the unit tangent
   std::vector<double> history;              // relative residual before each iteration, then the last
+  std::vector<int> broken;                  // pairs that failed into this state (event = failure)
+  std::vector<std::string> criteria;        // for each: "stretch", "slide", "bend" or "energy"
   std::vector<double> u;                    // all 3n unknowns: (ux, uy, rotation) per grain
   double energy() const { return stretch + bend + slide; }
 };
@@ -50,6 +53,12 @@ struct CriticalPoint {
   std::string branch;  // "followed" | "stayed" | "switched"
 };
 
+struct Break {
+  int pair = 0, step = 0;   // the step is the first equilibrium without the pair
+  double lambda = 0;
+  std::string criterion;
+};
+
 // Ceres-style summary: what was asked, what was done, why it ended; prints itself.
 struct Summary {
   std::string method = "none";
@@ -62,6 +71,11 @@ struct Summary {
   int cutbacks = 0;
   double final_lambda = 0;
   std::vector<CriticalPoint> critical;
+  std::vector<Break> broken;  // failed interactions, in order
+  int pinned = 0;             // components pinned to hold clusters cut loose by failure
+  // Where the failures lie (reference midpoints of the broken pairs): the principal direction, in
+  // degrees from x in (-90, 90], and the width of a uniform band with the same spread across it.
+  double band_angle = NAN, band_width = NAN;
   double assemble_seconds = 0, factorize_seconds = 0, solve_seconds = 0, analyze_seconds = 0,
          total_seconds = 0;
   int factorizations = 0, solves = 0;

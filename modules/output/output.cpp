@@ -53,10 +53,14 @@ RunWriter::RunWriter(const fs::path& dir, const assembly::Model& model, const st
                      number(model.grains[k].radius));
   write_atomic(dir / "model" / "grains.csv", g);
 
-  std::string p = "pair,i,j,a,b,c\n";
-  for (std::size_t q = 0; q < model.pairs.size(); ++q)
-    p += fmt::format("{},{},{},{},{},{}\n", q, model.pairs[q].i, model.pairs[q].j, number(model.constants[q].a),
-                     number(model.constants[q].b), number(model.constants[q].c));
+  // Failure thresholds follow the constants (inf: the criterion is off).
+  std::string p = "pair,i,j,a,b,c,stretch_limit,slide_limit,bend_limit,energy_limit\n";
+  for (std::size_t q = 0; q < model.pairs.size(); ++q) {
+    const assembly::PairLimits l = model.limits.empty() ? assembly::PairLimits{} : model.limits[q];
+    p += fmt::format("{},{},{},{},{},{},{},{},{},{}\n", q, model.pairs[q].i, model.pairs[q].j,
+                     number(model.constants[q].a), number(model.constants[q].b), number(model.constants[q].c),
+                     number(l.stretch), number(l.slide), number(l.bend), number(l.energy));
+  }
   write_atomic(dir / "model" / "pairs.csv", p);
 
   std::string c = "grain,component,value\n";
@@ -75,6 +79,8 @@ RunWriter::RunWriter(const fs::path& dir, const assembly::Model& model, const st
   path_csv_ = "step,lambda,energy,stretch,bend,slide,reaction,iterations,residual,negative_eigenvalues,event,"
               "load_displacement\n";
   write_atomic(dir / "path.csv", path_csv_);
+  broken_csv_ = "pair,step,lambda,criterion\n";
+  write_atomic(dir / "model" / "broken.csv", broken_csv_);
 }
 
 void RunWriter::add(const continuation::Step& s) {
@@ -89,6 +95,11 @@ void RunWriter::add(const continuation::Step& s) {
                            number(s.residual), s.negative_eigenvalues, continuation::event_name(s.event),
                            number(s.load_displacement));
   write_atomic(dir_ / "path.csv", path_csv_);
+  if (!s.broken.empty()) {
+    for (std::size_t k = 0; k < s.broken.size(); ++k)
+      broken_csv_ += fmt::format("{},{},{},{}\n", s.broken[k], s.step, number(s.lambda), s.criteria[k]);
+    write_atomic(dir_ / "model" / "broken.csv", broken_csv_);
+  }
 }
 
 void RunWriter::finish(const continuation::Summary& summary) { write_atomic(dir_ / "summary.txt", summary.full()); }

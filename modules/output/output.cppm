@@ -34,7 +34,7 @@ class RunWriter {
  private:
   std::filesystem::path dir_;
   const assembly::Model& model_;
-  std::string path_csv_;
+  std::string path_csv_, broken_csv_;
 };
 
 // A state as written in states/: current x, y and rotation per grain.

@@ -70,6 +70,10 @@ constexpr Choice<ColorField> colors[] = {
     {"slide", ColorField::slide},   {"rotation", ColorField::rotation}};
 constexpr Choice<bool Scatter::*> scatter_fields[] = {
     {"a", &Scatter::a}, {"b", &Scatter::b}, {"c", &Scatter::c}};
+constexpr Choice<bool FailureScatter::*> failure_scatter_fields[] = {
+    {"stretch", &FailureScatter::stretch}, {"slide", &FailureScatter::slide},
+    {"bend", &FailureScatter::bend}, {"energy", &FailureScatter::energy}};
+constexpr Choice<bool> stretch_signs[] = {{"tension", false}, {"both", true}};
 
 template <class E, std::size_t N>
 std::string_view name_of(const Choice<E> (&choices)[N], E value) {
@@ -287,14 +291,21 @@ GrainsOptions read_grains(const Table& t, const fs::path& scene_file) {
   return g;
 }
 
-Scatter read_scatter(const Table& t) {
+// The scatter of the interaction constants and that of the failure thresholds: the same keys over
+// different fields.
+template <class S, std::size_t N>
+S read_scatter(const Table& t, const Choice<bool S::*> (&fields_of)[N]) {
   t.allow({"fields", "amplitude", "seed"});
-  Scatter s;
+  S s;
   if (auto fields = t.get("fields")) {
     const auto items = fields->elements();
-    if (items.empty()) fields->fail("must name at least one of \"a\", \"b\", \"c\"");
+    if (items.empty()) {
+      std::vector<std::string> names;
+      for (const auto& c : fields_of) names.push_back(fmt::format("\"{}\"", c.name));
+      fields->fail(fmt::format("must name at least one of {}", fmt::join(names, ", ")));
+    }
     for (const Value& item : items) {
-      bool& scattered = s.*item.choice(scatter_fields);
+      bool& scattered = s.*item.choice(fields_of);
       if (scattered) item.fail(fmt::format("\"{}\" is listed twice", item.string()));
       scattered = true;
     }
@@ -310,8 +321,21 @@ InteractionOptions read_interactions(const Table& t) {
   t.read("a", o.a, at_least(0));
   t.read("b", o.b, at_least(0));
   t.read("c", o.c, at_least(0));
-  if (auto scatter = t.table("scatter")) o.scatter = read_scatter(*scatter);
+  if (auto scatter = t.table("scatter")) o.scatter = read_scatter(*scatter, scatter_fields);
   return o;
+}
+
+FailureOptions read_failure(const Table& t) {
+  t.allow({"stretch", "stretch_sign", "slide", "bend", "energy", "scatter"});
+  FailureOptions f;
+  for (auto [key, out] : {std::pair{"stretch", &f.stretch}, std::pair{"slide", &f.slide},
+                          std::pair{"bend", &f.bend}, std::pair{"energy", &f.energy}})
+    if (auto v = t.get(key)) *out = v->number(above(0));
+  t.read("stretch_sign", f.both_signs, stretch_signs);
+  if (t.get("stretch_sign") && !f.stretch) t.get("stretch_sign")->fail("needs a stretch threshold");
+  if (auto scatter = t.table("scatter")) f.scatter = read_scatter(*scatter, failure_scatter_fields);
+  if (!f.any()) t.fail("names no threshold: give at least one of stretch, slide, bend, energy");
+  return f;
 }
 
 std::array<double, 4> read_box(const Value& v) {
@@ -402,12 +426,13 @@ Scene parse_scene(const std::string& text, const fs::path& file) {
     fail_at(name, e.source().begin.line, fmt::format("TOML syntax error: {}", e.description()));
   }
   const Table top(root, "", name);
-  top.allow({"title", "grains", "interactions", "constraint", "load", "path", "render"});
+  top.allow({"title", "grains", "interactions", "failure", "constraint", "load", "path", "render"});
   Scene scene;
   scene.file = file;
   top.read("title", scene.title);
   if (auto t = top.table("grains")) scene.grains = read_grains(*t, file);
   if (auto t = top.table("interactions")) scene.interactions = read_interactions(*t);
+  if (auto t = top.table("failure")) scene.failure = read_failure(*t);
   for (const Table& t : top.tables("constraint")) scene.constraints.push_back(read_constraint(t));
   for (const Table& t : top.tables("load")) scene.loads.push_back(read_load(t));
   if (auto t = top.table("path")) scene.path = read_path(*t);

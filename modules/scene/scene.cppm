@@ -44,6 +44,23 @@ struct InteractionOptions {
   Scatter scatter;
 };
 
+// Failure of interactions: a pair breaks for good when one of its measures reaches its threshold.
+struct FailureScatter {
+  bool stretch = false, slide = false, bend = false, energy = false;  // which thresholds are scattered
+  double amplitude = 0.0;                // factor uniform in [1-amplitude, 1+amplitude]
+  std::uint64_t seed = 1;
+};
+
+struct FailureOptions {
+  std::optional<double> stretch;  // dl >= stretch (tension), or |dl| >= stretch with both_signs
+  std::optional<double> slide;    // |dg| >= slide
+  std::optional<double> bend;     // |db| >= bend
+  std::optional<double> energy;   // pair energy >= energy
+  bool both_signs = false;        // stretch_sign = "both": compression breaks too
+  FailureScatter scatter;
+  bool any() const { return stretch || slide || bend || energy; }
+};
+
 enum class SelectKind { bottom, top, left, right, all, ids, box };
 
 struct Selection {
@@ -95,6 +112,7 @@ struct Scene {
   std::string title;
   GrainsOptions grains;
   InteractionOptions interactions;
+  FailureOptions failure;
   std::vector<Constraint> constraints;
   std::vector<Load> loads;
   PathOptions path;
