@@ -20,15 +20,15 @@ int main(int argc, char** argv) {
   run->add_option("--out", out_dir, "run folder to write")->required();
   run->add_flag("--no-frames", no_frames, "do not render PNG frames");
   auto* bench = cli.add_subcommand("bench", "time assembly, factorisation and solve per Newton iteration");
-  std::vector<int> sizes;
-  int repeats = 5;
-  bench->add_option("--sizes", sizes, "square membranes of these side lengths (default 10 100 316)");
-  bench->add_option("--repeats", repeats, "iterations timed per size (median reported)");
+  app::BenchOptions bench_options;
+  bench->add_option("--sizes", bench_options.sides, "square membranes of these side lengths (default 10 100 316)");
+  bench->add_option("--repeats", bench_options.repeats, "iterations timed per size (median reported)");
+  bench->add_flag("--step", bench_options.step, "time one whole Riks step instead (e.g. --sizes 1000 for 10^6 grains)");
   try {
     cli.parse(argc, argv);
   } catch (const CLI::ParseError& e) {
     return cli.exit(e) == 0 ? 0 : 2;
   }
-  if (*bench) return app::bench(sizes, repeats);
+  if (*bench) return app::bench(bench_options);
   return app::run(scene_file, out_dir, no_frames);
 }

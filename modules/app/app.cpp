@@ -91,63 +91,124 @@ int run(const std::string& scene_file, const std::string& out_dir, bool no_frame
   }
 }
 
-int bench(std::vector<int> sides, int repeats) {
-  if (sides.empty()) sides = {10, 100, 316};
-  repeats = std::max(repeats, 1);
+namespace {
+
+// Peak resident memory of this process so far (Linux VmHWM), in MiB.
+double peak_mib() {
+  std::FILE* f = std::fopen("/proc/self/status", "r");
+  if (!f) return NAN;
+  char line[256];
+  double kib = NAN;
+  while (std::fgets(line, sizeof line, f))
+    if (std::sscanf(line, "VmHWM: %lf kB", &kib) == 1) break;
+  std::fclose(f);
+  return kib / 1024;
+}
+
+// The benchmark membrane: side x side square packing, bottom clamped, top moved sideways.
+scene::Scene sheared(int side) {
+  scene::Scene sc;
+  sc.file = "bench";
+  sc.grains.nx = sc.grains.ny = side;
+  scene::Constraint bottom, top;
+  bottom.select.kind = scene::SelectKind::bottom;
+  bottom.ux = bottom.uy = bottom.rotation = 0.0;
+  top.select.kind = scene::SelectKind::top;
+  top.ux = 0.1 * side;
+  top.uy = top.rotation = 0.0;
+  sc.constraints = {bottom, top};
+  sc.render.frames = false;
+  return sc;
+}
+
+using Clock = std::chrono::steady_clock;
+double seconds(Clock::time_point a, Clock::time_point b) { return std::chrono::duration<double>(b - a).count(); }
+
+}  // namespace
+
+int bench(const BenchOptions& o) {
+  std::vector<int> sides = o.sides.empty() ? std::vector<int>{10, 100, 316} : o.sides;
+  const int repeats = std::max(o.repeats, 1);
+  if (o.step) {
+    // One whole Riks step (tangent, predictor, corrector, inertia) of each membrane.
+    std::printf("One Riks equilibrium step of a sheared square membrane (step 0.01)\n");
+    std::printf("%9s %10s %10s %10s %12s %12s\n", "grains", "unknowns", "setup s", "step s", "iterations", "peak MiB");
+    for (int side : sides) {
+      const auto t0 = Clock::now();
+      const auto sc = sheared(side);
+      const auto model = assembly::build_model(sc);
+      const auto t1 = Clock::now();
+      scene::PathOptions p;
+      p.step = 0.01;
+      p.max_steps = 1;
+      const auto summary = continuation::trace(model, p, nullptr);
+      const auto t2 = Clock::now();
+      std::printf("%9zu %10d %10.2f %10.2f %12d %12.0f\n", model.grains.size(), model.free(), seconds(t0, t1),
+                  seconds(t1, t2), summary.iterations, peak_mib());
+      std::printf("  %s\n", summary.brief().c_str());
+      std::fflush(stdout);
+    }
+    return 0;
+  }
   std::printf("Newton iteration of a sheared square membrane (bottom clamped, top moved), median of %d\n", repeats);
-  std::printf("%9s %9s %11s %12s %10s %10s %10s %10s %9s %9s\n", "grains", "unknowns", "nnz(K)", "nnz(L)",
-              "assembly", "factor", "solve", "iteration", "factor%", "it/fact");
+  std::printf("%9s %9s %-19s %11s %12s %9s %9s %8s %9s %8s %8s %9s\n", "grains", "unknowns", "solver", "nnz(K)",
+              "nnz(L)", "setup s", "assemb s", "factor s", "solve s", "iter s", "fact %", "peak MiB");
+  std::vector<double> fit_n, fit_t;
   for (int side : sides) {
-    scene::Scene sc;
-    sc.grains.nx = sc.grains.ny = side;
-    scene::Constraint bottom, top;
-    bottom.select.kind = scene::SelectKind::bottom;
-    bottom.ux = bottom.uy = bottom.rotation = 0.0;
-    top.select.kind = scene::SelectKind::top;
-    top.ux = 1.0;
-    top.uy = top.rotation = 0.0;
-    sc.constraints = {bottom, top};
-    using C = std::chrono::steady_clock;
-    const auto s0 = C::now();
-    const auto model = assembly::build_model(sc);
-    const auto s1 = C::now();
+    const auto s0 = Clock::now();
+    const auto model = assembly::build_model(sheared(side));
     assembly::Assembler as(model);
-    const auto s2 = C::now();
-    linalg::SparseSolver solver;
-    assembly::Evaluation ev;
-    std::vector<double> u(model.dofs(), 0.0), du, rhs;
-    // A deformed state: one Newton step at lambda = 0.05, so the timed matrices are not the reference one.
-    assembly::apply_prescribed(model, 0.05, u);
-    as.evaluate(u, 0.05, true, ev);
-    solver.factorize(as.matrix());
-    rhs.assign(ev.residual.size(), 0.0);
-    for (std::size_t f = 0; f < rhs.size(); ++f) rhs[f] = -ev.residual[f];
-    solver.solve(rhs, du);
-    for (int f = 0; f < model.free(); ++f) u[model.free_dofs[f]] += du[f];
-    std::fprintf(stderr, "  setup of %zu grains: model %.3f s, pattern %.3f s, symbolic analysis %.3f s (%s)\n",
-                 model.grains.size(), std::chrono::duration<double>(s1 - s0).count(),
-                 std::chrono::duration<double>(s2 - s1).count(), solver.stats().analyze_seconds,
-                 solver.stats().ordering.c_str());
-    std::vector<double> ta, tf, ts, ti;
-    for (int r = 0; r < repeats; ++r) {
-      const auto t0 = C::now();
+    const auto s1 = Clock::now();
+    for (auto backend : o.backends) {
+      if (backend != linalg::Backend::supernodal && model.free() > o.max_free_for_variants) continue;
+      linalg::SparseSolver solver({backend});
+      assembly::Evaluation ev;
+      std::vector<double> u(model.dofs(), 0.0), du, rhs;
+      // A deformed state: one Newton step at lambda = 0.05, so the timed matrices are not the reference one.
+      const auto a0 = Clock::now();
+      assembly::apply_prescribed(model, 0.05, u);
       as.evaluate(u, 0.05, true, ev);
-      const auto t1 = C::now();
       solver.factorize(as.matrix());
-      const auto t2 = C::now();
+      const double analysis = solver.stats().analyze_seconds;
+      rhs.assign(ev.residual.size(), 0.0);
       for (std::size_t f = 0; f < rhs.size(); ++f) rhs[f] = -ev.residual[f];
       solver.solve(rhs, du);
-      const auto t3 = C::now();
-      ta.push_back(std::chrono::duration<double>(t1 - t0).count());
-      tf.push_back(std::chrono::duration<double>(t2 - t1).count());
-      ts.push_back(std::chrono::duration<double>(t3 - t2).count());
-      ti.push_back(std::chrono::duration<double>(t3 - t0).count());
+      for (int f = 0; f < model.free(); ++f) u[model.free_dofs[f]] += du[f];
+      (void)a0;
+      std::vector<double> ta, tf, ts, ti;
+      for (int r = 0; r < repeats; ++r) {
+        const auto t0 = Clock::now();
+        as.evaluate(u, 0.05, true, ev);
+        const auto t1 = Clock::now();
+        solver.factorize(as.matrix());
+        const auto t2 = Clock::now();
+        for (std::size_t f = 0; f < rhs.size(); ++f) rhs[f] = -ev.residual[f];
+        solver.solve(rhs, du);
+        const auto t3 = Clock::now();
+        ta.push_back(seconds(t0, t1));
+        tf.push_back(seconds(t1, t2));
+        ts.push_back(seconds(t2, t3));
+        ti.push_back(seconds(t0, t3));
+      }
+      const double a = median(ta), f = median(tf), sv = median(ts), it = median(ti);
+      std::printf("%9zu %9d %-19s %11zu %12.0f %9.3f %9.4f %8.4f %9.4f %8.4f %7.1f%% %9.0f\n", model.grains.size(),
+                  model.free(), linalg::backend_name(backend), as.matrix().values.size(), solver.stats().factor_nonzeros,
+                  seconds(s0, s1) + analysis, a, f, sv, it, 100 * f / it, peak_mib());
+      if (backend == linalg::Backend::supernodal) {
+        std::printf("%9s %9s %-19s iteration / factorisation = %.3f, ordering %s\n", "", "", "", it / f,
+                    solver.stats().ordering.c_str());
+        if (model.grains.size() >= 10000) fit_n.push_back(std::log(double(model.free()))), fit_t.push_back(std::log(it));
+      }
+      std::fflush(stdout);
     }
-    const double a = median(ta), f = median(tf), s = median(ts), it = median(ti);
-    std::printf("%9zu %9d %11zu %12.0f %10.4f %10.4f %10.4f %10.4f %8.1f%% %9.2f\n", model.grains.size(),
-                model.free(), as.matrix().values.size(), solver.stats().factor_nonzeros, a, f, s, it,
-                100 * f / it, it / f);
-    std::fflush(stdout);
+  }
+  if (fit_n.size() >= 2) {  // least squares of log(seconds) on log(unknowns)
+    double mn = 0, mt = 0;
+    for (std::size_t k = 0; k < fit_n.size(); ++k) mn += fit_n[k], mt += fit_t[k];
+    mn /= fit_n.size(), mt /= fit_n.size();
+    double sxy = 0, sxx = 0;
+    for (std::size_t k = 0; k < fit_n.size(); ++k) sxy += (fit_n[k] - mn) * (fit_t[k] - mt), sxx += (fit_n[k] - mn) * (fit_n[k] - mn);
+    std::printf("fitted: seconds per iteration ~ unknowns^%.2f (supernodal, 10^4 grains and up)\n", sxy / sxx);
   }
   return 0;
 }

@@ -8,14 +8,24 @@ export module lagrain.app;
 import lagrain.scene;
 import lagrain.assembly;
 import lagrain.continuation;
+import lagrain.linalg;
 
 export namespace lagrain::app {
 
 // `lagrain run`: returns the exit status (0 reached lambda_end, 1 stopped early, 2 invalid input).
 int run(const std::string& scene_file, const std::string& out_dir, bool no_frames);
 
-// `lagrain bench`: prints per-iteration timings of square membranes with the given side lengths.
-int bench(std::vector<int> sides, int repeats);
+struct BenchOptions {
+  std::vector<int> sides;      // square membranes of these side lengths (default 10, 100, 316)
+  int repeats = 5;             // timed iterations per size; medians are printed
+  std::vector<linalg::Backend> backends{linalg::Backend::supernodal, linalg::Backend::simplicial,
+                                        linalg::Backend::eigen};
+  int max_free_for_variants = 400000;  // the slower variants only up to this many unknowns
+  bool step = false;           // time one whole Riks step instead of one Newton iteration
+};
+
+// `lagrain bench`: per-iteration timings of each linear solver, or of one whole step.
+int bench(const BenchOptions& options);
 
 }  // namespace lagrain::app
 

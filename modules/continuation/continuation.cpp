@@ -119,8 +119,9 @@ int sign(double v) { return v > 0 ? 1 : v < 0 ? -1 : 0; }
 
 class Tracer {
  public:
-  Tracer(const assembly::Model& model, const scene::PathOptions& options, const Observer& observer)
-      : m_(model), o_(options), observer_(observer), riks_(options.method == scene::Method::riks),
+  Tracer(const assembly::Model& model, const scene::PathOptions& options, const Observer& observer,
+         const CheckpointSink& checkpoint)
+      : m_(model), o_(options), observer_(observer), checkpoint_(checkpoint), riks_(options.method == scene::Method::riks),
         dir_(options.lambda_end > 0 ? 1 : -1), active_(model.pairs.size(), 1) {
     rebuild();
     summary_.method = riks_ ? "riks" : "newton";
@@ -153,7 +154,74 @@ class Tracer {
     s0.t = tangent_;
     s0.negative = negative_;
     if (!record(s0, Event::none, 0)) return finish(Termination::stopped, "stopped after step 0");
-    return follow(std::move(s0));
+    Loop loop{o_.step, s0.t, s0.negative, sign(s0.t.lambda), false, 0};
+    return follow(std::move(s0), loop);
+  }
+
+  // Goes on from a checkpoint: the model's split and the failed pairs as they were, the last
+  // equilibrium re-evaluated (the same numbers: assembly is deterministic), the loop state restored.
+  Summary resume(const Checkpoint& c) {
+    start_ = Clock::now();
+    m_.prescribed_dofs = c.prescribed_dofs;
+    m_.ubar = c.ubar;
+    m_.u0 = c.u0;
+    m_.free_dofs.clear();
+    for (int d = 0; d < m_.dofs(); ++d) {
+      m_.free_index[d] = -1;
+      if (!std::binary_search(m_.prescribed_dofs.begin(), m_.prescribed_dofs.end(), d)) {
+        m_.free_index[d] = static_cast<int>(m_.free_dofs.size());
+        m_.free_dofs.push_back(d);
+      }
+    }
+    active_ = c.active;
+    for (std::size_t p = 0; p < active_.size(); ++p)
+      if (!active_[p]) m_.constants[p] = {0, 0, 0};
+    rebuild();
+    mode_ = c.mode;
+    psi2_ = c.psi2;
+    s0_ = c.s0;
+    arc_ = c.arc;
+    step_ = c.step;
+    summary_.steps = c.steps;
+    summary_.iterations = c.iterations;
+    summary_.cutbacks = c.cutbacks;
+    summary_.pinned = c.pinned;
+    summary_.critical = c.critical;
+    summary_.broken = c.broken;
+    Solved s0;
+    s0.x = {c.u, c.lambda};
+    if (!evaluate(s0.x)) return finish(Termination::no_convergence, "the checkpoint's state is not finite");
+    keep(s0);
+    s0.singular = factorize() == linalg::FactorStatus::singular;
+    s0.negative = negative_;
+    s0.t = {c.tangent, c.tangent_lambda};
+    summary_.final_lambda = c.lambda;
+    Loop loop{c.ds, s0.t, c.neg_ref, c.lambda_sign, c.fresh_branch, c.refinements};
+    return follow(std::move(s0), loop);
+  }
+
+  // The state of the path loop between steps.
+  struct Loop {
+    double ds;
+    Tangent t0;
+    int neg_ref, lambda_sign;
+    bool fresh_branch;  // just switched: the first step sets the references
+    int refinements;    // halvings of this step to separate crossings
+  };
+
+  void save(const Solved& s0, const Loop& l) const {
+    if (!checkpoint_) return;
+    Checkpoint c;
+    c.step = step_, c.arc = arc_, c.ds = l.ds;
+    c.neg_ref = l.neg_ref, c.lambda_sign = l.lambda_sign, c.refinements = l.refinements, c.fresh_branch = l.fresh_branch;
+    c.lambda = s0.x.lambda, c.u = s0.x.u;
+    c.tangent_lambda = l.t0.lambda, c.tangent = l.t0.u;
+    c.mode = mode_, c.active = active_;
+    c.prescribed_dofs = m_.prescribed_dofs, c.ubar = m_.ubar, c.u0 = m_.u0;
+    c.psi2 = psi2_, c.s0 = s0_;
+    c.steps = summary_.steps, c.iterations = summary_.iterations, c.cutbacks = summary_.cutbacks;
+    c.pinned = summary_.pinned, c.critical = summary_.critical, c.broken = summary_.broken;
+    checkpoint_(c);
   }
 
  private:
@@ -653,13 +721,10 @@ class Tracer {
 
   // ---- the path ----
 
-  Summary follow(Solved s0) {
-    double ds = o_.step;
-    Tangent t0 = s0.t;
-    int neg_ref = s0.negative, lambda_sign = sign(t0.lambda);
-    bool fresh_branch = false;  // just switched: the first step sets the references
-    int refinements = 0;        // halvings of this step to separate crossings
+  Summary follow(Solved s0, Loop& loop) {
+    auto& [ds, t0, neg_ref, lambda_sign, fresh_branch, refinements] = loop;
     while (summary_.steps < o_.max_steps) {
+      save(s0, loop);
       Solved s1;
       if (!advance(s0, t0, ds, true, s1)) {
         ++summary_.cutbacks;
@@ -827,6 +892,7 @@ class Tracer {
   assembly::Model m_;  // a copy: failure removes pairs and pins what it cuts loose
   const scene::PathOptions& o_;
   const Observer& observer_;
+  const CheckpointSink& checkpoint_;
   std::unique_ptr<assembly::Assembler> asm_;
   std::unique_ptr<linalg::SparseSolver> solver_;
   linalg::SolverStats past_;  // of solvers replaced after pinning
@@ -844,9 +910,10 @@ class Tracer {
 
 }  // namespace
 
-Summary trace(const assembly::Model& model, const scene::PathOptions& options, const Observer& observer) {
-  Tracer tracer(model, options, observer);
-  return tracer.run();
+Summary trace(const assembly::Model& model, const scene::PathOptions& options, const Observer& observer,
+              const CheckpointSink& checkpoint, const Checkpoint* resume) {
+  Tracer tracer(model, options, observer, checkpoint);
+  return resume ? tracer.resume(*resume) : tracer.run();
 }
 
 }  // namespace lagrain::continuation

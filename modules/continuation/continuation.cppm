@@ -90,6 +90,30 @@ struct Summary {
 // Returning false stops the path after that step.
 using Observer = std::function<bool(const Step&)>;
 
-Summary trace(const assembly::Model& model, const scene::PathOptions& options, const Observer& observer);
+// Everything the path needs to go on exactly as it would have from the start of a step: saved
+// before each step, so that a killed run resumed from it writes the same steps again.
+struct Checkpoint {
+  int step = 0;                 // the number the next recorded step gets
+  double arc = 0, ds = 0;
+  int neg_ref = 0, lambda_sign = 1, refinements = 0;
+  bool fresh_branch = false;
+  double lambda = 0;
+  std::vector<double> u;        // the last equilibrium, all unknowns
+  double tangent_lambda = 0;
+  std::vector<double> tangent;  // its tangent, free components
+  std::vector<double> mode;     // warm start of the inverse iteration
+  std::vector<char> active;     // per pair: not failed
+  std::vector<int> prescribed_dofs;  // the free/prescribed split after pinning
+  std::vector<double> ubar, u0;
+  double psi2 = 0, s0 = 0;      // the arc-length norm
+  int steps = 0, iterations = 0, cutbacks = 0, pinned = 0;
+  std::vector<CriticalPoint> critical;
+  std::vector<Break> broken;
+};
+using CheckpointSink = std::function<void(const Checkpoint&)>;
+
+// Traces the path from the reference state, or from `resume` when given.
+Summary trace(const assembly::Model& model, const scene::PathOptions& options, const Observer& observer,
+              const CheckpointSink& checkpoint = {}, const Checkpoint* resume = nullptr);
 
 }  // namespace lagrain::continuation

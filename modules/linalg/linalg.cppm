@@ -4,6 +4,8 @@
 module;
 #include <cholmod.h>
 #include <Eigen/Dense>
+#include <Eigen/SparseCholesky>
+#include <memory>
 #include <algorithm>
 #include <chrono>
 #include <cmath>
@@ -29,7 +31,9 @@ struct SymmetricMatrix {
 enum class Backend {
   supernodal,  // CHOLMOD supernodal LL^T; an LDL^T on failure (indefinite K)
   simplicial,  // CHOLMOD simplicial LDL^T always
+  eigen,       // Eigen's SimplicialLDLT (AMD ordering), for comparison in the benchmark
 };
+const char* backend_name(Backend b);
 
 struct SolverOptions {
   Backend backend = Backend::supernodal;  // fastest measured on 2D packings (see README)
@@ -74,6 +78,9 @@ class SparseSolver {
   cholmod_factor* ldlt_ = nullptr;      // simplicial LDL^T, analysed only when first needed
   cholmod_factor* active_ = nullptr;
   cholmod_dense *x_ = nullptr, *y_ = nullptr, *e_ = nullptr;  // reused solve workspace
+  struct EigenLdlt;
+  std::unique_ptr<EigenLdlt> eigen_;
+  FactorStatus factorize_eigen(const SymmetricMatrix& A);
   int negative_ = 0;
   SolverStats stats_;
 };
@@ -88,6 +95,15 @@ double norm(const std::vector<double>& a);
 }  // namespace lagrain::linalg
 
 namespace lagrain::linalg {
+
+struct SparseSolver::EigenLdlt {
+  Eigen::SimplicialLDLT<Eigen::SparseMatrix<double>, Eigen::Upper> ldlt;
+  bool analysed = false;
+};
+
+const char* backend_name(Backend b) {
+  return b == Backend::supernodal ? "cholmod-supernodal" : b == Backend::simplicial ? "cholmod-simplicial" : "eigen-ldlt";
+}
 
 namespace {
 double seconds_since(std::chrono::steady_clock::time_point t0) {
@@ -109,6 +125,37 @@ SparseSolver::SparseSolver(SolverOptions options) : options_(options) {
   cholmod_start(&common_);
   common_.print = 0;  // numerics report through FactorStatus, not stdout
   common_.quick_return_if_not_posdef = 1;  // an indefinite K goes on to LDL^T at once
+}
+
+FactorStatus SparseSolver::factorize_eigen(const SymmetricMatrix& A) {
+  if (!eigen_) eigen_ = std::make_unique<EigenLdlt>();
+  const Eigen::Map<const Eigen::SparseMatrix<double>> K(A.n, A.n, static_cast<Eigen::Index>(A.values.size()),
+                                                        A.colptr.data(), A.rowind.data(), A.values.data());
+  if (!eigen_->analysed) {
+    const auto t0 = std::chrono::steady_clock::now();
+    eigen_->ldlt.analyzePattern(K);
+    stats_.analyze_seconds += seconds_since(t0);
+    ++stats_.analyses;
+    stats_.ordering = "AMD (Eigen)";
+    eigen_->analysed = true;
+  }
+  const auto t1 = std::chrono::steady_clock::now();
+  eigen_->ldlt.factorize(K);
+  stats_.factorize_seconds += seconds_since(t1);
+  ++stats_.factorizations;
+  const auto d = eigen_->ldlt.vectorD();
+  double dmax = d.cwiseAbs().maxCoeff();
+  int negative = 0;
+  bool zero = eigen_->ldlt.info() != Eigen::Success;
+  for (Eigen::Index j = 0; j < d.size(); ++j) {
+    if (!std::isfinite(d[j]) || std::abs(d[j]) <= std::max(1e-300, dmax * 1e-15)) zero = true;
+    else if (d[j] < 0) ++negative;
+  }
+  stats_.factor_nonzeros = static_cast<double>(eigen_->ldlt.matrixL().nestedExpression().nonZeros()) + A.n;
+  negative_ = negative;
+  active_ = nullptr;
+  if (zero) return FactorStatus::singular;
+  return negative == 0 ? FactorStatus::positive_definite : FactorStatus::indefinite;
 }
 
 SparseSolver::~SparseSolver() {
@@ -150,6 +197,7 @@ cholmod_factor* SparseSolver::analyze(const SymmetricMatrix& A, int supernodal) 
 }
 
 FactorStatus SparseSolver::factorize(const SymmetricMatrix& A) {
+  if (options_.backend == Backend::eigen) return factorize_eigen(A);
   cholmod_sparse s = view(A);
   const auto t0 = std::chrono::steady_clock::now();
   ++stats_.factorizations;
@@ -195,8 +243,17 @@ FactorStatus SparseSolver::factorize(const SymmetricMatrix& A) {
 }
 
 void SparseSolver::solve(const std::vector<double>& b, std::vector<double>& x) {
-  if (!active_) throw std::logic_error("SparseSolver::solve before factorize");
   const auto t0 = std::chrono::steady_clock::now();
+  if (options_.backend == Backend::eigen) {
+    if (!eigen_) throw std::logic_error("SparseSolver::solve before factorize");
+    const Eigen::Map<const Eigen::VectorXd> B(b.data(), static_cast<Eigen::Index>(b.size()));
+    x.resize(b.size());
+    Eigen::Map<Eigen::VectorXd>(x.data(), static_cast<Eigen::Index>(x.size())) = eigen_->ldlt.solve(B);
+    stats_.solve_seconds += seconds_since(t0);
+    ++stats_.solves;
+    return;
+  }
+  if (!active_) throw std::logic_error("SparseSolver::solve before factorize");
   cholmod_dense B{};
   B.nrow = B.nzmax = B.d = b.size();
   B.ncol = 1;

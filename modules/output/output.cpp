@@ -1,5 +1,6 @@
 module;
 #include <cerrno>
+#include <cstdint>
 #include <cstdio>
 #include <cstring>
 #include <filesystem>
@@ -103,6 +104,126 @@ void RunWriter::add(const continuation::Step& s) {
 }
 
 void RunWriter::finish(const continuation::Summary& summary) { write_atomic(dir_ / "summary.txt", summary.full()); }
+
+namespace {
+
+// Rows of a CSV text whose first column (a step number) is below `from`, header kept.
+std::string rows_before(const std::string& text, int from, int column) {
+  std::istringstream in(text);
+  std::string line, out;
+  std::getline(in, line);
+  out = line + "\n";
+  while (std::getline(in, line)) {
+    std::istringstream cells(line);
+    std::string cell;
+    for (int c = 0; c <= column; ++c) std::getline(cells, cell, ',');
+    if (std::stol(cell) < from) out += line + "\n";
+  }
+  return out;
+}
+
+std::string read_all(const fs::path& file) {
+  std::ifstream in(file, std::ios::binary);
+  if (!in) throw std::runtime_error(fmt::format("cannot read {}", file.string()));
+  std::ostringstream s;
+  s << in.rdbuf();
+  return s.str();
+}
+
+// Little helpers for the checkpoint's binary layout: sizes as 64-bit, values as their bytes.
+struct Out {
+  std::string bytes;
+  template <class T> void put(const T& v) { bytes.append(reinterpret_cast<const char*>(&v), sizeof v); }
+  template <class T> void put(const std::vector<T>& v) {
+    put(static_cast<std::uint64_t>(v.size()));
+    bytes.append(reinterpret_cast<const char*>(v.data()), v.size() * sizeof(T));
+  }
+  void put(const std::string& s) {
+    put(static_cast<std::uint64_t>(s.size()));
+    bytes += s;
+  }
+};
+struct In {
+  const std::string& bytes;
+  const fs::path& file;
+  std::size_t at = 0;
+  void need(std::size_t n) {
+    if (at + n > bytes.size()) throw std::runtime_error(fmt::format("{}: truncated checkpoint", file.string()));
+  }
+  template <class T> void get(T& v) {
+    need(sizeof v);
+    std::memcpy(&v, bytes.data() + at, sizeof v);
+    at += sizeof v;
+  }
+  template <class T> void get(std::vector<T>& v) {
+    std::uint64_t n;
+    get(n);
+    need(n * sizeof(T));
+    v.resize(n);
+    std::memcpy(v.data(), bytes.data() + at, n * sizeof(T));
+    at += n * sizeof(T);
+  }
+  void get(std::string& s) {
+    std::uint64_t n;
+    get(n);
+    need(n);
+    s.assign(bytes.data() + at, n);
+    at += n;
+  }
+};
+constexpr std::uint64_t checkpoint_magic = 0x31504b43474c;  // "LGCKP1"
+
+template <class IO, class C>
+void fields(IO& io, C& c) {  // one list of fields for both directions
+  io.put_or_get(c.step), io.put_or_get(c.arc), io.put_or_get(c.ds), io.put_or_get(c.neg_ref);
+  io.put_or_get(c.lambda_sign), io.put_or_get(c.refinements), io.put_or_get(c.fresh_branch);
+  io.put_or_get(c.lambda), io.put_or_get(c.u), io.put_or_get(c.tangent_lambda), io.put_or_get(c.tangent);
+  io.put_or_get(c.mode), io.put_or_get(c.active), io.put_or_get(c.prescribed_dofs), io.put_or_get(c.ubar);
+  io.put_or_get(c.u0), io.put_or_get(c.psi2), io.put_or_get(c.s0), io.put_or_get(c.steps);
+  io.put_or_get(c.iterations), io.put_or_get(c.cutbacks), io.put_or_get(c.pinned);
+  std::uint64_t n = c.critical.size();
+  io.put_or_get(n);
+  c.critical.resize(n);
+  for (auto& p : c.critical) io.put_or_get(p.step), io.put_or_get(p.lambda), io.put_or_get(p.type), io.put_or_get(p.branch);
+  n = c.broken.size();
+  io.put_or_get(n);
+  c.broken.resize(n);
+  for (auto& b : c.broken) io.put_or_get(b.pair), io.put_or_get(b.step), io.put_or_get(b.lambda), io.put_or_get(b.criterion);
+}
+struct Writer : Out {
+  template <class T> void put_or_get(const T& v) { put(v); }
+};
+struct Reader : In {
+  template <class T> void put_or_get(T& v) { get(v); }
+};
+
+}  // namespace
+
+void RunWriter::checkpoint(const continuation::Checkpoint& c) {
+  Writer w;
+  w.put(checkpoint_magic);
+  continuation::Checkpoint copy = c;  // fields() serves both directions, so it takes a mutable one
+  fields(w, copy);
+  write_atomic(dir_ / "checkpoint.bin", w.bytes);
+}
+
+continuation::Checkpoint read_checkpoint(const fs::path& file) {
+  const std::string bytes = read_all(file);
+  Reader r{{bytes, file}};
+  std::uint64_t magic = 0;
+  r.get(magic);
+  if (magic != checkpoint_magic) throw std::runtime_error(fmt::format("{}: not a lagrain checkpoint", file.string()));
+  continuation::Checkpoint c;
+  fields(r, c);
+  return c;
+}
+
+RunWriter::RunWriter(const fs::path& dir, const assembly::Model& model, int from) : dir_(dir), model_(model) {
+  path_csv_ = rows_before(read_all(dir / "path.csv"), from, 0);
+  broken_csv_ = rows_before(read_all(dir / "model" / "broken.csv"), from, 1);
+  write_atomic(dir / "path.csv", path_csv_);
+  write_atomic(dir / "model" / "broken.csv", broken_csv_);
+}
 
 State read_state(const fs::path& file) {
   std::ifstream in(file);

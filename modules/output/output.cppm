@@ -25,10 +25,15 @@ class RunWriter {
   // Creates dir (and its model/, states/), removes states and frames of an earlier run there,
   // and writes model/*.csv. Throws std::runtime_error naming the path on failure.
   RunWriter(const std::filesystem::path& dir, const assembly::Model& model, const std::string& scene_text);
+  // Takes up an earlier run in dir at step `from`: its path.csv and broken.csv rows before that
+  // step are kept, later ones dropped (the resumed path writes them again).
+  RunWriter(const std::filesystem::path& dir, const assembly::Model& model, int from);
   // Writes states/step-NNNNN.csv and rewrites path.csv with the new row.
   void add(const continuation::Step& step);
   // Writes summary.txt (the full summary).
   void finish(const continuation::Summary& summary);
+  // Writes checkpoint.bin, from which `run --resume` goes on.
+  void checkpoint(const continuation::Checkpoint& c);
   const std::filesystem::path& dir() const { return dir_; }
 
  private:
@@ -41,6 +46,9 @@ class RunWriter {
 struct State {
   std::vector<double> x, y, rotation;
 };
+// Reads DIR/checkpoint.bin; throws std::runtime_error naming the file if it is missing or not one.
+continuation::Checkpoint read_checkpoint(const std::filesystem::path& file);
+
 // Reads states/step-NNNNN.csv back (for rendering and checks); throws naming the file.
 State read_state(const std::filesystem::path& file);
 
