@@ -1,6 +1,7 @@
 // lagrain — the command line.
 //   lagrain run SCENE.toml --out DIR [--no-frames]   trace the equilibrium path, write DIR
 //   lagrain bench                                     timings per Newton iteration (see README)
+//   lagrain gallery [--dir gallery] [--work out/gallery]   run every gallery scene, write gallery/images
 // Exit status: 0 path reached lambda_end; 1 the solve stopped early (converged steps kept);
 // 2 invalid scene or command line (nothing written).
 #include <CLI/CLI.hpp>
@@ -24,11 +25,17 @@ int main(int argc, char** argv) {
   int repeats = 5;
   bench->add_option("--sizes", sizes, "square membranes of these side lengths (default 10 100 316)");
   bench->add_option("--repeats", repeats, "iterations timed per size (median reported)");
+  auto* gallery = cli.add_subcommand("gallery", "run every gallery scene and write its pictures into gallery/images");
+  std::string gallery_dir = "gallery", work_dir = "out/gallery";
+  gallery->add_option("--dir", gallery_dir, "folder of the gallery scenes (*.toml); pictures go to its images/")
+      ->capture_default_str();
+  gallery->add_option("--work", work_dir, "where the run folders go, one per scene")->capture_default_str();
   try {
     cli.parse(argc, argv);
   } catch (const CLI::ParseError& e) {
     return cli.exit(e) == 0 ? 0 : 2;
   }
   if (*bench) return app::bench(sizes, repeats);
+  if (*gallery) return app::gallery(gallery_dir, work_dir);
   return app::run(scene_file, out_dir, no_frames);
 }

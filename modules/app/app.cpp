@@ -19,6 +19,7 @@ import lagrain.assembly;
 import lagrain.linalg;
 import lagrain.continuation;
 import lagrain.output;
+import lagrain.render;
 
 namespace fs = std::filesystem;
 
@@ -45,7 +46,7 @@ double median(std::vector<double> v) {
 
 }  // namespace
 
-int run(const std::string& scene_file, const std::string& out_dir, bool no_frames) {
+int run(const std::string& scene_file, const std::string& out_dir, bool no_frames, bool quiet) {
   // 1. Read and validate everything before touching the output folder.
   scene::Scene sc;
   assembly::Model model;
@@ -59,7 +60,7 @@ int run(const std::string& scene_file, const std::string& out_dir, bool no_frame
   const bool frames = sc.render.frames && !no_frames;
 
   // 2. Trace the path, writing each converged step as it comes.
-  const bool tty = isatty(STDERR_FILENO);
+  const bool tty = !quiet && isatty(STDERR_FILENO);
   std::signal(SIGINT, on_sigint);
   try {
     output::RunWriter writer(out_dir, model, read_text(sc.file));
@@ -76,10 +77,10 @@ int run(const std::string& scene_file, const std::string& out_dir, bool no_frame
     const auto summary = continuation::trace(model, sc.path, observer);
     if (tty) std::fprintf(stderr, "\n");
     writer.finish(summary);
-    std::printf("%s\n", summary.brief().c_str());
+    if (!quiet) std::printf("%s\n", summary.brief().c_str());
     std::fflush(stdout);
     draw_run(out_dir, sc, model, snapshots, frames, tty);
-    if (frames) std::printf("frames: %zu PNG files in %s\n", snapshots.size(), (fs::path(out_dir) / "frames").c_str());
+    if (frames && !quiet) std::printf("frames: %zu PNG files in %s\n", snapshots.size(), (fs::path(out_dir) / "frames").c_str());
     if (!summary.ok()) {
       error_line(summary.message);
       return 1;
@@ -149,6 +150,12 @@ int bench(std::vector<int> sides, int repeats) {
                 100 * f / it, it / f);
     std::fflush(stdout);
   }
+  // Drawing and writing a frame is the other per-step cost of a rendered run.
+  const int grains = 100000, width = 1280, height = 720, frame_repeats = 5;
+  const double draw = render::benchmark_frame(grains, width, height, frame_repeats);
+  const double png = render::benchmark_png(grains, width, height, frame_repeats);
+  std::printf("render of %d grains at %dx%d, median of %d: frame %.3f s (draw and readback), PNG write %.3f s\n",
+              grains, width, height, frame_repeats, draw, png);
   return 0;
 }
 

@@ -12,10 +12,16 @@ import lagrain.continuation;
 export namespace lagrain::app {
 
 // `lagrain run`: returns the exit status (0 reached lambda_end, 1 stopped early, 2 invalid input).
-int run(const std::string& scene_file, const std::string& out_dir, bool no_frames);
+// `quiet` keeps stdout and the progress line silent (errors still go to stderr).
+int run(const std::string& scene_file, const std::string& out_dir, bool no_frames, bool quiet = false);
 
 // `lagrain bench`: prints per-iteration timings of square membranes with the given side lengths.
 int bench(std::vector<int> sides, int repeats);
+
+// `lagrain gallery`: runs every gallery_dir/*.toml (sorted) as `run` does into work_dir/<name>/, then
+// writes gallery_dir/images/<name>.png (last frame), <name>-path.png and <name>-anim.png (APNG).
+// Returns 0 if every scene reached lambda_end, 1 if any failed, 2 if there is no scene.
+int gallery(const std::string& gallery_dir, const std::string& work_dir);
 
 }  // namespace lagrain::app
 
