@@ -152,7 +152,7 @@ TEST_CASE("ARunWritesOneFrameOfTheDeformedAssemblyPerStep") {
   unsetenv("DISPLAY");  // OSMesa renders offscreen: no display may be needed
   const fs::path dir = fresh_dir("half-ring");
   const fs::path run = dir / "run";
-  REQUIRE(app::run(write_file(dir / "scene.toml", kHalfRing).string(), run.string(), false, true) == 0);
+  REQUIRE(app::run(write_file(dir / "scene.toml", kHalfRing).string(), run.string(), {.quiet = true}) == 0);
   const auto steps = path_steps(run);
   REQUIRE(steps.size() >= 5);
 
@@ -204,8 +204,8 @@ TEST_CASE("TheSameSceneRunTwiceGivesByteIdenticalFramesPathAndStates") {
   unsetenv("DISPLAY");
   const fs::path dir = fresh_dir("twice");
   const fs::path scene = write_file(dir / "scene.toml", kShearedBlock);
-  REQUIRE(app::run(scene.string(), (dir / "a").string(), false, true) == 0);
-  REQUIRE(app::run(scene.string(), (dir / "b").string(), false, true) == 0);
+  REQUIRE(app::run(scene.string(), (dir / "a").string(), {.quiet = true}) == 0);
+  REQUIRE(app::run(scene.string(), (dir / "b").string(), {.quiet = true}) == 0);
   REQUIRE(bytes(dir / "a" / "path.csv") == bytes(dir / "b" / "path.csv"));
   for (const char* sub : {"frames", "states", "model"}) {
     const auto files = names(dir / "a" / sub);

@@ -96,7 +96,7 @@ frames = false
 )");
   const fs::path out = scene.parent_path() / "run-folder-out";
   fs::remove_all(out);
-  REQUIRE(app::run(scene.string(), out.string(), true) == 0);
+  REQUIRE(app::run(scene.string(), out.string(), {.frames = false}) == 0);
 
   // 1. The model, as written.
   const auto grains = read_csv(out / "model" / "grains.csv");

@@ -20,6 +20,8 @@ int main(int argc, char** argv) {
   run->add_option("scene", scene_file, "scene file (TOML)")->required();
   run->add_option("--out", out_dir, "run folder to write")->required();
   run->add_flag("--no-frames", no_frames, "do not render PNG frames");
+  bool resume = false;
+  run->add_flag("--resume", resume, "go on from the last checkpoint in --out (after a kill or Ctrl-C)");
   auto* bench = cli.add_subcommand("bench", "time assembly, factorisation and solve per Newton iteration");
   app::BenchOptions bench_options;
   bench->add_option("--sizes", bench_options.sides, "square membranes of these side lengths (default 10 100 316)");
@@ -37,5 +39,5 @@ int main(int argc, char** argv) {
   }
   if (*bench) return app::bench(bench_options);
   if (*gallery) return app::gallery(gallery_dir, work_dir);
-  return app::run(scene_file, out_dir, no_frames);
+  return app::run(scene_file, out_dir, {.frames = !no_frames, .resume = resume});
 }

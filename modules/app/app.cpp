@@ -46,7 +46,49 @@ double median(std::vector<double> v) {
 
 }  // namespace
 
-int run(const std::string& scene_file, const std::string& out_dir, bool no_frames, bool quiet) {
+namespace {
+
+// The steps a resumed run already has, as its pictures need them: path.csv and broken.csv rows,
+// the unknowns from states/ (u = x - X: to the last bit, which pictures do not see).
+std::vector<Snapshot> written_steps(const fs::path& dir, const assembly::Model& m, bool with_states) {
+  std::vector<Snapshot> out;
+  std::ifstream path(dir / "path.csv");
+  std::string line;
+  std::getline(path, line);
+  while (std::getline(path, line)) {
+    std::vector<std::string> c;
+    std::stringstream cells(line);
+    for (std::string cell; std::getline(cells, cell, ',');) c.push_back(cell);
+    if (c.size() < 12) throw std::runtime_error(fmt::format("{}: a row without 12 columns", (dir / "path.csv").string()));
+    Snapshot s;
+    s.step = std::stoi(c[0]), s.lambda = std::stod(c[1]), s.stretch = std::stod(c[3]), s.bend = std::stod(c[4]);
+    s.slide = std::stod(c[5]), s.reaction = std::stod(c[6]), s.negative_eigenvalues = std::stoi(c[9]);
+    s.event = c[10] == "limit" ? continuation::Event::limit : c[10] == "bifurcation" ? continuation::Event::bifurcation
+            : c[10] == "failure" ? continuation::Event::failure : continuation::Event::none;
+    s.load_displacement = std::stod(c[11]);
+    if (with_states) {
+      const auto st = output::read_state(dir / "states" / (output::step_name(s.step) + ".csv"));
+      s.u.resize(m.dofs());
+      for (std::size_t k = 0; k < m.grains.size(); ++k)
+        s.u[3 * k] = st.x[k] - m.grains[k].x, s.u[3 * k + 1] = st.y[k] - m.grains[k].y, s.u[3 * k + 2] = st.rotation[k];
+    }
+    out.push_back(std::move(s));
+  }
+  std::ifstream broken(dir / "model" / "broken.csv");
+  std::getline(broken, line);
+  while (std::getline(broken, line)) {
+    int pair = 0, step = 0;
+    if (std::sscanf(line.c_str(), "%d,%d", &pair, &step) == 2)
+      for (auto& s : out)
+        if (s.step == step) s.broken.push_back(pair);
+  }
+  return out;
+}
+
+}  // namespace
+
+int run(const std::string& scene_file, const std::string& out_dir, const RunOptions& options) {
+  const bool quiet = options.quiet;
   // 1. Read and validate everything before touching the output folder.
   scene::Scene sc;
   assembly::Model model;
@@ -57,14 +99,37 @@ int run(const std::string& scene_file, const std::string& out_dir, bool no_frame
     error_line(e.what());
     return 2;
   }
-  const bool frames = sc.render.frames && !no_frames;
+  const bool frames = sc.render.frames && options.frames;
+  // A resumed run must be the same scene: the folder's copy of it says.
+  continuation::Checkpoint checkpoint;
+  if (options.resume) {
+    const fs::path dir = out_dir;
+    if (!fs::exists(dir / "scene.toml")) {
+      error_line(fmt::format("--resume: {} holds no run to resume (no scene.toml)", dir.string()));
+      return 2;
+    }
+    if (read_text(dir / "scene.toml") != read_text(sc.file)) {
+      error_line(fmt::format("--resume: {} holds a run of another scene ({} differs from {})", dir.string(),
+                             (dir / "scene.toml").string(), sc.file.string()));
+      return 2;
+    }
+    try {
+      checkpoint = output::read_checkpoint(dir / "checkpoint.bin");
+    } catch (const std::exception& e) {
+      error_line(fmt::format("--resume: {}", e.what()));
+      return 2;
+    }
+  }
+  interrupted = false;  // a Ctrl-C stops this run, not the next one of a gallery
 
   // 2. Trace the path, writing each converged step as it comes.
   const bool tty = !quiet && isatty(STDERR_FILENO);
   std::signal(SIGINT, on_sigint);
   try {
-    output::RunWriter writer(out_dir, model, read_text(sc.file));
+    output::RunWriter writer = options.resume ? output::RunWriter(out_dir, model, checkpoint.step)
+                                              : output::RunWriter(out_dir, model, read_text(sc.file));
     std::vector<Snapshot> snapshots;
+    if (options.resume) snapshots = written_steps(out_dir, model, frames);
     auto observer = [&](const continuation::Step& s) {
       writer.add(s);
       snapshots.push_back({s.step, s.lambda, s.reaction, s.load_displacement, s.stretch, s.bend, s.slide,
@@ -74,7 +139,8 @@ int run(const std::string& scene_file, const std::string& out_dir, bool no_frame
                      s.lambda, s.iterations, s.negative_eigenvalues, continuation::event_name(s.event));
       return !interrupted.load();
     };
-    const auto summary = continuation::trace(model, sc.path, observer);
+    const auto save = [&](const continuation::Checkpoint& c) { writer.checkpoint(c); };
+    const auto summary = continuation::trace(model, sc.path, observer, save, options.resume ? &checkpoint : nullptr);
     if (tty) std::fprintf(stderr, "\n");
     writer.finish(summary);
     if (!quiet) std::printf("%s\n", summary.brief().c_str());

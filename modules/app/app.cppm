@@ -14,7 +14,12 @@ export namespace lagrain::app {
 
 // `lagrain run`: returns the exit status (0 reached lambda_end, 1 stopped early, 2 invalid input).
 // `quiet` keeps stdout and the progress line silent (errors still go to stderr).
-int run(const std::string& scene_file, const std::string& out_dir, bool no_frames, bool quiet = false);
+struct RunOptions {
+  bool frames = true;   // --no-frames turns them off whatever the scene says
+  bool quiet = false;   // no summary line, no progress (the gallery prints its own)
+  bool resume = false;  // --resume: go on from the run folder's checkpoint
+};
+int run(const std::string& scene_file, const std::string& out_dir, const RunOptions& options = {});
 
 struct BenchOptions {
   std::vector<int> sides;      // square membranes of these side lengths (default 10, 100, 316)

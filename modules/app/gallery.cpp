@@ -80,7 +80,7 @@ int gallery(const std::string& gallery_dir, const std::string& work_dir) {
     const std::string name = scene.stem().string();
     const fs::path out = fs::path(work_dir) / name;
     const auto t0 = Clock::now();
-    const int status = run(scene.string(), out.string(), false, true);
+    const int status = run(scene.string(), out.string(), {.quiet = true});
     if (status != 0) {
       std::printf("%-22s FAILED (exit %d; the reason is above), no pictures written\n", name.c_str(), status);
       std::fflush(stdout);

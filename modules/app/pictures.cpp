@@ -173,8 +173,9 @@ void draw_run(const fs::path& dir, const scene::Scene& sc, const assembly::Model
     }
     f.value = values[k];
     const std::string event = s.event == continuation::Event::none ? "" : fmt::format("   {}", continuation::event_name(s.event));
-    f.caption = fmt::format("{}{}step {}   lambda = {:.6g}{}{}", sc.title, sc.title.empty() ? "" : "   ", s.step,
-                            s.lambda, s.negative_eigenvalues > 0 ? "   unstable" : "", event);
+    // What changes from frame to frame first: a long title must not push it off the image.
+    f.caption = fmt::format("step {}   lambda = {:.6g}{}{}{}{}", s.step, s.lambda,
+                            s.negative_eigenvalues > 0 ? "   unstable" : "", event, sc.title.empty() ? "" : "   ", sc.title);
     render::write_png(dir / "frames" / (output::step_name(s.step) + ".png"), renderer.draw(f, view));
     if (progress) std::fprintf(stderr, "\r  frame %zu / %zu", k + 1, steps.size());
   }

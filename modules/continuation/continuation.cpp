@@ -466,7 +466,8 @@ class Tracer {
   // |lambda - lambda_fold| <= max|dlambda/ds| * bracket <= 1e-7 |lambda|.
   Solved locate_limit(const Solved& s0, const Tangent& t0, double ds, Solved s1) {
     double a = 0, b = ds, fa = t0.lambda, fb = s1.t.lambda;
-    Solved best = s1;
+    Solved best = s1, before;
+    bool a_interior = false;
     int side = 0;
     for (int it = 0; it < 60; ++it) {
       if (std::max(std::abs(fa), std::abs(fb)) * (b - a) <= 1e-7 * lambda_scale(best.x.lambda)) break;
@@ -489,10 +490,12 @@ class Tracer {
         fa = fc;
         if (side == 1) fb *= 0.5;
         side = 1;
+        before = sc;
+        a_interior = true;
       }
       if (std::abs(fc) <= std::abs(best.t.lambda)) best = std::move(sc);
     }
-    return best;
+    return a_interior ? before : best;  // the before side, as for bifurcations
   }
 
   // A bifurcation between s0 and s1, which cross exactly one eigenvalue: the side of each trial point
@@ -538,7 +541,8 @@ class Tracer {
         sb = std::move(sc);
       }
     }
-    return a_interior && std::abs(sa.mu) < std::abs(sb.mu) ? sa : sb;
+    // The before side: its inertia is the one the path had, and it is as close as the other.
+    return a_interior ? sa : sb;
   }
 
   // The new branch at a simple bifurcation: the null vector, made M-orthogonal to the current
@@ -800,6 +804,7 @@ class Tracer {
           t0 = sc.t;
           neg_ref = s1.negative;
         }
+        ds = std::min(std::ldexp(ds, refinements), o_.max_step * o_.step);  // undo the halvings that isolated it
         refinements = 0;
         s0 = std::move(sc);
         continue;
