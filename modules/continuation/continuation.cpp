@@ -75,7 +75,7 @@ std::string Summary::full() const {
   row("components pinned", fmt::format("{} (holding clusters cut loose)", pinned));
   if (std::isfinite(band_angle)) {
     row("band orientation", fmt::format("{:.1f} degrees from x", band_angle));
-    row("band width", fmt::format("{:.3g} (uniform band of the same spread)", band_width));
+    row("band width", fmt::format("{:.3g} (twice the interquartile range across it)", band_width));
   }
   s += "\nCritical points\n";
   if (critical.empty()) s += "  none\n";
@@ -717,10 +717,23 @@ class Tracer {
     }
     sxx /= b.size(), syy /= b.size(), sxy /= b.size();
     const double angle = 0.5 * std::atan2(2 * sxy, sxx - syy);  // principal axis
-    const double across = std::max(0.0, 0.5 * (sxx + syy) - std::sqrt(0.25 * (sxx - syy) * (sxx - syy) + sxy * sxy));
     summary_.band_angle = angle * 180 / M_PI;
     if (summary_.band_angle <= -90) summary_.band_angle += 180;
-    summary_.band_width = std::sqrt(12 * across);  // a uniform band of width w has variance w^2/12
+    // Width from the interquartile range of the offsets across the axis (w = 2 IQR for a uniform
+    // band): scattered failures away from the band barely move it, unlike a standard deviation.
+    std::vector<double> offset;
+    for (const auto& x : b) {
+      const double dx = 0.5 * (m_.grains[m_.pairs[x.pair].i].x + m_.grains[m_.pairs[x.pair].j].x) - mx;
+      const double dy = 0.5 * (m_.grains[m_.pairs[x.pair].i].y + m_.grains[m_.pairs[x.pair].j].y) - my;
+      offset.push_back(-std::sin(angle) * dx + std::cos(angle) * dy);
+    }
+    std::sort(offset.begin(), offset.end());
+    const auto quantile = [&](double q) {
+      const double at = q * (offset.size() - 1);
+      const std::size_t k = static_cast<std::size_t>(at);
+      return k + 1 < offset.size() ? offset[k] + (at - k) * (offset[k + 1] - offset[k]) : offset.back();
+    };
+    summary_.band_width = 2 * (quantile(0.75) - quantile(0.25));
   }
 
   // ---- the path ----

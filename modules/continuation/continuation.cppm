@@ -74,7 +74,8 @@ struct Summary {
   std::vector<Break> broken;  // failed interactions, in order
   int pinned = 0;             // components pinned to hold clusters cut loose by failure
   // Where the failures lie (reference midpoints of the broken pairs): the principal direction, in
-  // degrees from x in (-90, 90], and the width of a uniform band with the same spread across it.
+  // degrees from x in (-90, 90], and the width: twice the interquartile range across it (the width
+  // of a uniform band).
   double band_angle = NAN, band_width = NAN;
   double assemble_seconds = 0, factorize_seconds = 0, solve_seconds = 0, analyze_seconds = 0,
          total_seconds = 0;
