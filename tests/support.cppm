@@ -1,7 +1,10 @@
 // lagrain.testing — scenes built in code and an equilibrium check that does not use the solver.
 module;
 #include <algorithm>
+#include <unistd.h>
 #include <cmath>
+#include <filesystem>
+#include <functional>
 #include <optional>
 #include <string>
 #include <vector>
@@ -9,6 +12,7 @@ export module lagrain.testing;
 import lagrain.scene;
 import lagrain.energies;
 import lagrain.assembly;
+import lagrain.continuation;
 
 export namespace lagrain::testing {
 
@@ -33,6 +37,29 @@ inline scene::Constraint constrain(scene::SelectKind kind, std::vector<long> ids
   c.uy = uy;
   c.rotation = rotation;
   return c;
+}
+
+// A scratch folder of this test process: concurrent test processes (ctest -j, two checkouts on one
+// machine) never share one.
+inline std::filesystem::path scratch(const std::string& name) {
+  const auto dir = std::filesystem::temp_directory_path() / ("lagrain-tests-" + std::to_string(getpid())) / name;
+  std::filesystem::create_directories(dir);
+  return dir;
+}
+
+// A whole path, every step kept.
+struct Traced {
+  continuation::Summary summary;
+  std::vector<continuation::Step> steps;
+};
+
+inline Traced trace_all(const assembly::Model& m, const scene::PathOptions& o) {
+  Traced t;
+  t.summary = continuation::trace(m, o, [&](const continuation::Step& s) {
+    t.steps.push_back(s);
+    return true;
+  });
+  return t;
 }
 
 struct Check {

@@ -15,23 +15,11 @@ import lagrain.continuation;
 import lagrain.testing;
 
 using namespace lagrain;
+using testing::trace_all;
+using testing::Traced;
 using scene::SelectKind;
 
 namespace {
-
-struct Traced {
-  continuation::Summary summary;
-  std::vector<continuation::Step> steps;
-};
-
-Traced trace_all(const assembly::Model& m, const scene::PathOptions& o) {
-  Traced t;
-  t.summary = continuation::trace(m, o, [&](const continuation::Step& s) {
-    t.steps.push_back(s);
-    return true;
-  });
-  return t;
-}
 
 // A vertical chain of n touching grains (spacing 1): the base clamped, the top pushed down by
 // `shortening` * lambda, free to move sideways and to turn (Euler's clamped-free column).
@@ -197,8 +185,7 @@ namespace {
 scene::Scene arch(int n, double rc, int tee = 0) {
   const double phi = 2 * std::asin(0.5 / rc), half = 0.5 * (n - 1) * phi;
   const double rise = rc * (1 - std::cos(half));
-  const auto dir = std::filesystem::temp_directory_path() / "lagrain-tests";
-  std::filesystem::create_directories(dir);
+  const auto dir = testing::scratch("arch");
   const auto file = dir / ("arch-" + std::to_string(n) + "-" + std::to_string(tee) + ".csv");
   std::ofstream out(file);
   out << "x,y,radius\n";

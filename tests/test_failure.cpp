@@ -11,23 +11,11 @@ import lagrain.continuation;
 import lagrain.testing;
 
 using namespace lagrain;
+using testing::trace_all;
+using testing::Traced;
 using scene::SelectKind;
 
 namespace {
-
-struct Traced {
-  continuation::Summary summary;
-  std::vector<continuation::Step> steps;
-};
-
-Traced trace_all(const assembly::Model& m, const scene::PathOptions& o) {
-  Traced t;
-  t.summary = continuation::trace(m, o, [&](const continuation::Step& s) {
-    t.steps.push_back(s);
-    return true;
-  });
-  return t;
-}
 
 // nx by ny square lattice, left column clamped, right column pulled along x by delta * lambda.
 // With only_ux, the right column is free to move sideways and to turn.

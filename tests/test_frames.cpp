@@ -17,6 +17,7 @@
 import lagrain.output;
 import lagrain.render;
 import lagrain.app;
+import lagrain.testing;
 
 namespace fs = std::filesystem;
 using namespace lagrain;
@@ -79,7 +80,7 @@ height = 200
 )";
 
 fs::path fresh_dir(const std::string& name) {
-  const fs::path dir = fs::temp_directory_path() / "lagrain-test-frames" / name;
+  const fs::path dir = testing::scratch("frames") / name;
   fs::remove_all(dir);
   fs::create_directories(dir);
   return dir;

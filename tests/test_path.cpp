@@ -12,23 +12,11 @@ import lagrain.continuation;
 import lagrain.testing;
 
 using namespace lagrain;
+using testing::trace_all;
+using testing::Traced;
 using scene::SelectKind;
 
 namespace {
-
-struct Traced {
-  continuation::Summary summary;
-  std::vector<continuation::Step> steps;
-};
-
-Traced trace_all(const assembly::Model& m, const scene::PathOptions& o) {
-  Traced t;
-  t.summary = continuation::trace(m, o, [&](const continuation::Step& s) {
-    t.steps.push_back(s);
-    return true;
-  });
-  return t;
-}
 
 // Uniform stretch: left column held, right column pulled by delta along x.
 scene::Scene stretch_block(int nx, int ny, double delta) {

@@ -12,6 +12,7 @@
 #include <string>
 #include <vector>
 import lagrain.render;
+import lagrain.testing;
 
 using namespace lagrain::render;
 namespace fs = std::filesystem;
@@ -41,7 +42,7 @@ int max_channel_difference(Rgb a, Rgb b) {
 bool is_dark(Rgb c) { return c[0] < 90 && c[1] < 90 && c[2] < 90; }
 
 fs::path scratch_dir() {
-  const fs::path dir = fs::temp_directory_path() / "lagrain-test-render";
+  const fs::path dir = lagrain::testing::scratch("render");
   fs::create_directories(dir);
   return dir;
 }

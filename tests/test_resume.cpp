@@ -16,6 +16,7 @@
 #include <thread>
 #include <vector>
 import lagrain.app;
+import lagrain.testing;
 
 using namespace lagrain;
 
@@ -131,7 +132,7 @@ void require_same_run(const fs::path& a, const fs::path& b) {
 }  // namespace
 
 TEST_CASE("AKilledRunResumedWritesWhatTheUninterruptedRunWrites") {
-  const fs::path dir = fs::temp_directory_path() / "lagrain-tests" / "resume";
+  const fs::path dir = testing::scratch("resume");
   fs::remove_all(dir);
   fs::create_directories(dir);
   const fs::path scene = dir / "scene.toml";
@@ -152,7 +153,7 @@ TEST_CASE("AKilledRunResumedWritesWhatTheUninterruptedRunWrites") {
 }
 
 TEST_CASE("CtrlCStopsAfterTheCurrentStepAndTheRunCanBeResumed") {
-  const fs::path dir = fs::temp_directory_path() / "lagrain-tests" / "resume-int";
+  const fs::path dir = testing::scratch("resume-int");
   fs::remove_all(dir);
   fs::create_directories(dir);
   const fs::path scene = dir / "scene.toml";
@@ -169,7 +170,7 @@ TEST_CASE("CtrlCStopsAfterTheCurrentStepAndTheRunCanBeResumed") {
 }
 
 TEST_CASE("ResumeRefusesAFolderOfAnotherScene") {
-  const fs::path dir = fs::temp_directory_path() / "lagrain-tests" / "resume-other";
+  const fs::path dir = testing::scratch("resume-other");
   fs::remove_all(dir);
   fs::create_directories(dir);
   std::ofstream(dir / "a.toml") << "[grains]\nnx = 4\n[[constraint]]\nselect = 'left'\nux = 0\nuy = 0\nrotation = 0\n"

@@ -13,6 +13,7 @@
 import lagrain.energies;
 import lagrain.linalg;
 import lagrain.app;
+import lagrain.testing;
 
 namespace fs = std::filesystem;
 using namespace lagrain;
@@ -51,7 +52,7 @@ double num(const std::map<std::string, std::string>& row, const std::string& key
 }
 
 fs::path write_scene(const std::string& name, const std::string& text) {
-  const fs::path dir = fs::temp_directory_path() / "lagrain-tests";
+  const fs::path dir = testing::scratch("run-folder");
   fs::create_directories(dir);
   const fs::path file = dir / (name + ".toml");
   std::ofstream(file) << text;
