@@ -227,7 +227,7 @@ int bench(const BenchOptions& o) {
     assembly::Assembler as(model);
     const auto s1 = Clock::now();
     for (auto backend : o.backends) {
-      if (backend != linalg::Backend::supernodal && model.free() > o.max_free_for_variants) continue;
+      if (backend != linalg::Backend::automatic && model.free() > o.max_free_for_variants) continue;
       linalg::SparseSolver solver({backend});
       assembly::Evaluation ev;
       std::vector<double> u(model.dofs(), 0.0), du, rhs;
@@ -261,7 +261,7 @@ int bench(const BenchOptions& o) {
       std::printf("%9zu %9d %-19s %11zu %12.0f %9.3f %9.4f %8.4f %9.4f %8.4f %7.1f%% %9.0f\n", model.grains.size(),
                   model.free(), linalg::backend_name(backend), as.matrix().values.size(), solver.stats().factor_nonzeros,
                   seconds(s0, s1) + analysis, a, f, sv, it, 100 * f / it, peak_mib());
-      if (backend == linalg::Backend::supernodal) {
+      if (backend == linalg::Backend::automatic) {  // the default: the one the goals are about
         std::printf("%9s %9s %-19s iteration / factorisation = %.3f, ordering %s\n", "", "", "", it / f,
                     solver.stats().ordering.c_str());
         if (model.grains.size() >= 10000) fit_n.push_back(std::log(double(model.free()))), fit_t.push_back(std::log(it));
@@ -275,7 +275,7 @@ int bench(const BenchOptions& o) {
     mn /= fit_n.size(), mt /= fit_n.size();
     double sxy = 0, sxx = 0;
     for (std::size_t k = 0; k < fit_n.size(); ++k) sxy += (fit_n[k] - mn) * (fit_t[k] - mt), sxx += (fit_n[k] - mn) * (fit_n[k] - mn);
-    std::printf("fitted: seconds per iteration ~ unknowns^%.2f (supernodal, 10^4 grains and up)\n", sxy / sxx);
+    std::printf("fitted: seconds per iteration ~ unknowns^%.2f (the default solver, 10^4 grains and up)\n", sxy / sxx);
   }
   // Drawing and writing a frame is the other per-step cost of a rendered run.
   const int grains = 100000, width = 1280, height = 720, frame_repeats = 5;

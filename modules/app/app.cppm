@@ -24,8 +24,8 @@ int run(const std::string& scene_file, const std::string& out_dir, const RunOpti
 struct BenchOptions {
   std::vector<int> sides;      // square membranes of these side lengths (default 10, 100, 316)
   int repeats = 5;             // timed iterations per size; medians are printed
-  std::vector<linalg::Backend> backends{linalg::Backend::supernodal, linalg::Backend::simplicial,
-                                        linalg::Backend::eigen};
+  std::vector<linalg::Backend> backends{linalg::Backend::automatic, linalg::Backend::supernodal,
+                                        linalg::Backend::simplicial, linalg::Backend::eigen};
   int max_free_for_variants = 400000;  // the slower variants only up to this many unknowns
   bool step = false;           // time one whole Riks step instead of one Newton iteration
 };

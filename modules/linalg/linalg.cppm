@@ -29,6 +29,8 @@ struct SymmetricMatrix {
 };
 
 enum class Backend {
+  automatic,   // CHOLMOD's choice from the analysis (flops per factor entry): supernodal for large 2D
+               // packings, simplicial LDL^T (which gives the inertia directly) below
   supernodal,  // CHOLMOD supernodal LL^T; an LDL^T on failure (indefinite K)
   simplicial,  // CHOLMOD simplicial LDL^T always
   eigen,       // Eigen's SimplicialLDLT (AMD ordering), for comparison in the benchmark
@@ -36,7 +38,7 @@ enum class Backend {
 const char* backend_name(Backend b);
 
 struct SolverOptions {
-  Backend backend = Backend::supernodal;  // fastest measured on 2D packings (see README)
+  Backend backend = Backend::automatic;  // fastest at every size measured (README, Performance)
 };
 
 enum class FactorStatus {
@@ -102,7 +104,10 @@ struct SparseSolver::EigenLdlt {
 };
 
 const char* backend_name(Backend b) {
-  return b == Backend::supernodal ? "cholmod-supernodal" : b == Backend::simplicial ? "cholmod-simplicial" : "eigen-ldlt";
+  return b == Backend::automatic    ? "cholmod-automatic"
+         : b == Backend::supernodal ? "cholmod-supernodal"
+         : b == Backend::simplicial ? "cholmod-simplicial"
+                                    : "eigen-ldlt";
 }
 
 namespace {
@@ -201,8 +206,12 @@ FactorStatus SparseSolver::factorize(const SymmetricMatrix& A) {
   cholmod_sparse s = view(A);
   const auto t0 = std::chrono::steady_clock::now();
   ++stats_.factorizations;
-  if (options_.backend == Backend::supernodal) {
-    if (!cholesky_) cholesky_ = analyze(A, CHOLMOD_SUPERNODAL);
+  if (options_.backend == Backend::automatic && !cholesky_ && !ldlt_) {
+    cholmod_factor* L = analyze(A, CHOLMOD_AUTO);
+    (L->is_super ? cholesky_ : ldlt_) = L;  // a simplicial choice is used as the LDL^T itself
+  }
+  if (options_.backend == Backend::supernodal && !cholesky_) cholesky_ = analyze(A, CHOLMOD_SUPERNODAL);
+  if (cholesky_) {
     const auto t1 = std::chrono::steady_clock::now();
     common_.final_ll = 1;
     cholmod_factorize(&s, cholesky_, &common_);
