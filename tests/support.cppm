@@ -78,10 +78,7 @@ inline Check check_state(const assembly::Model& m, const std::vector<double>& u,
   for (std::size_t p = 0; p < m.pairs.size(); ++p) {
     if (!active.empty() && !active[p]) continue;
     const auto& pr = m.pairs[p];
-    const auto& gi = m.grains[pr.i];
-    const auto& gj = m.grains[pr.j];
-    const energies::PairState st{gj.x + u[3 * pr.j] - gi.x - u[3 * pr.i], gj.y + u[3 * pr.j + 1] - gi.y - u[3 * pr.i + 1],
-                                 u[3 * pr.i + 2], u[3 * pr.j + 2]};
+    const energies::PairState st = assembly::pair_state(m, p, u);
     energies::Vec6 g;
     const auto e = energies::evaluate(m.geometry[p], m.constants[p], st, &g, nullptr);
     c.stretch += e.stretch;

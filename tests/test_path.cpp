@@ -198,3 +198,20 @@ TEST_CASE("LoadControlAndRiksAgreeOnAMonotonicPath") {
   REQUIRE(a.steps.back().reaction == Approx(b.steps.back().reaction).epsilon(1e-9));
   REQUIRE(a.steps.back().energy() == Approx(b.steps.back().energy()).epsilon(1e-9));
 }
+
+TEST_CASE("AMembraneFarFromTheOriginStillConvergesToTheTolerance") {
+  // Centre differences formed as (G_j - G_i) + (u_j - u_i) keep the residual's round-off at the
+  // pairs' own scale: formed from absolute centres, a 100 x 100 membrane stalled near 1e-12
+  // absolute (2e-9 relative) and never took its first step.
+  auto sc = testing::lattice(100, 100);
+  sc.constraints.push_back(testing::constrain(SelectKind::bottom, {}, 0.0, 0.0, 0.0));
+  sc.constraints.push_back(testing::constrain(SelectKind::top, {}, 10.0, 0.0, 0.0));
+  const auto m = assembly::build_model(sc);
+  scene::PathOptions o;
+  o.step = 0.01;
+  o.lambda_end = 0.02;
+  const auto t = trace_all(m, o);
+  REQUIRE(t.summary.ok());
+  REQUIRE(t.summary.cutbacks == 0);
+  for (const auto& s : t.steps) REQUIRE(testing::check_state(m, s.u, s.lambda).relative_residual <= o.tolerance);
+}

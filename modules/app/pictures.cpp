@@ -46,11 +46,7 @@ std::vector<double> grain_values(const assembly::Model& m, const std::vector<dou
   for (std::size_t p = 0; p < m.pairs.size(); ++p) {
     if (broken[p]) continue;
     const auto& pr = m.pairs[p];
-    const auto& gi = m.grains[pr.i];
-    const auto& gj = m.grains[pr.j];
-    const auto e = energies::energy(m.geometry[p], m.constants[p],
-                                    {gj.x + u[3 * pr.j] - gi.x - u[3 * pr.i], gj.y + u[3 * pr.j + 1] - gi.y - u[3 * pr.i + 1],
-                                     u[3 * pr.i + 2], u[3 * pr.j + 2]});
+    const auto e = energies::energy(m.geometry[p], m.constants[p], assembly::pair_state(m, p, u));
     const double part = field == scene::ColorField::stretch ? e.stretch
                         : field == scene::ColorField::bend  ? e.bend
                         : field == scene::ColorField::slide ? e.slide

@@ -25,6 +25,13 @@ std::string where(const scene::Scene& s, int line) { return fmt::format("{}:{}",
 
 }  // namespace
 
+energies::PairState pair_state(const Model& m, std::size_t p, const std::vector<double>& u) {
+  const auto& pr = m.pairs[p];
+  const auto& g = m.geometry[p];
+  return {g.d0x + (u[3 * pr.j] - u[3 * pr.i]), g.d0y + (u[3 * pr.j + 1] - u[3 * pr.i + 1]), u[3 * pr.i + 2],
+          u[3 * pr.j + 2]};
+}
+
 bool Model::loaded() const {
   return std::any_of(load.begin(), load.end(), [](double f) { return f != 0.0; });
 }
@@ -157,7 +164,7 @@ Model build_model(const scene::Scene& scene) {
     const auto& gi = m.grains[pr.i];
     const auto& gj = m.grains[pr.j];
     const double dx = gj.x - gi.x, dy = gj.y - gi.y, d = std::hypot(dx, dy);
-    m.geometry.push_back({gi.radius, gj.radius, dx / d, dy / d, d - gi.radius - gj.radius});
+    m.geometry.push_back({gi.radius, gj.radius, dx / d, dy / d, d - gi.radius - gj.radius, dx, dy});
     energies::PairConstants k{in.a, in.b, in.c};
     const double amp = in.scatter.amplitude;
     const double fa = 1 + amp * (2 * unit_uniform(rng) - 1);
@@ -334,11 +341,8 @@ void Assembler::evaluate(const std::vector<double>& u, double lambda, bool want_
     for (int t = begin; t < end; ++t) {
       const int p = order_[t];
       const auto& pr = m.pairs[p];
-      const auto& gi = m.grains[pr.i];
-      const auto& gj = m.grains[pr.j];
       const int di = 3 * pr.i, dj = 3 * pr.j;
-      const energies::PairState st{gj.x + u[dj] - gi.x - u[di], gj.y + u[dj + 1] - gi.y - u[di + 1],
-                                   u[di + 2], u[dj + 2]};
+      const energies::PairState st = pair_state(m, p, u);
       energies::Vec6 g;
       energies::Mat6 H;
       pair_energy_[p] = energies::evaluate(m.geometry[p], m.constants[p], st, &g, want_matrix ? &H : nullptr);

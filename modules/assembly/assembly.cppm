@@ -86,6 +86,11 @@ class Assembler {
   std::vector<double> kfp_ubar_;         // K_fp ubar on all unknowns
 };
 
+// The kinematics of pair p at the unknowns u: the centre difference as (G_j - G_i) + (u_j - u_i),
+// never as (G_j + u_j) - (G_i + u_i), whose round-off grows with the distance from the origin
+// (eps |G| per pair: a floor of about 1e-12 on the residual of a 100 x 100 membrane).
+energies::PairState pair_state(const Model& model, std::size_t p, const std::vector<double>& u);
+
 // The prescribed unknowns at lambda: u_p = u0_p + lambda * ubar_p, written into u.
 void apply_prescribed(const Model& model, double lambda, std::vector<double>& u);
 

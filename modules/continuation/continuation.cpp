@@ -574,11 +574,7 @@ class Tracer {
     Overload worst;
     for (std::size_t p = 0; p < m_.pairs.size(); ++p) {
       if (!active_[p]) continue;
-      const auto& pr = m_.pairs[p];
-      const auto& gi = m_.grains[pr.i];
-      const auto& gj = m_.grains[pr.j];
-      const energies::PairState st{gj.x + u[3 * pr.j] - gi.x - u[3 * pr.i],
-                                   gj.y + u[3 * pr.j + 1] - gi.y - u[3 * pr.i + 1], u[3 * pr.i + 2], u[3 * pr.j + 2]};
+      const energies::PairState st = assembly::pair_state(m_, p, u);
       const auto& L = m_.limits[p];
       const auto e = energies::strains(m_.geometry[p], st);
       Overload o{0, static_cast<int>(p), "none"};

@@ -13,6 +13,7 @@ struct PairGeometry {
   double ri = 0, rj = 0;      // radii
   double n0x = 1, n0y = 0;    // unit vector (G_j - G_i)/|G_j - G_i|, i.e. (cos alpha0, sin alpha0)
   double l0 = 0;              // reference gap |G_j - G_i| - r_i - r_j (zero for touching grains)
+  double d0x = 0, d0y = 0;    // G_j - G_i itself: current differences are formed from it (see assembly)
 };
 
 struct PairConstants {
