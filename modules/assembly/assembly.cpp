@@ -120,6 +120,7 @@ Model build_model(const scene::Scene& scene) {
   if (m.free_dofs.empty())
     throw scene::SceneError(fmt::format("{}: every component of every grain is prescribed: nothing to solve",
                                         scene.file.string()));
+  check_support(m, scene.file);
   return m;
 }
 

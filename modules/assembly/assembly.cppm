@@ -6,6 +6,7 @@
 module;
 #include <array>
 #include <cstdint>
+#include <filesystem>
 #include <string>
 #include <vector>
 export module lagrain.assembly;
@@ -40,6 +41,10 @@ struct Model {
 
 // Builds the model a scene describes; throws scene::SceneError for contradictory or empty input.
 Model build_model(const scene::Scene& scene);
+
+// Throws scene::SceneError when the model cannot be solved: a loose grain, a cluster free to move
+// rigidly, or a solve larger than the machine's memory. O(n); build_model calls it last.
+void check_support(const Model& model, const std::filesystem::path& scene_file);
 
 // Everything one evaluation at (u, lambda) produces.
 struct Evaluation {

@@ -282,6 +282,12 @@ GrainsOptions read_grains(const Table& t, const fs::path& scene_file) {
   if (from_file) g.file = resolve_packing(t.require("file", context), scene_file);
   t.read("nx", g.nx, at_least(1));
   t.read("ny", g.ny, at_least(1));
+  // Refused before anything is allocated: counts of 3 per grain are ints, and memory ends long before.
+  constexpr double max_lattice = 5e7;
+  if (const double n = static_cast<double>(g.nx) * g.ny; n > max_lattice)
+    (t.get("nx") ? *t.get("nx") : *t.get("ny"))
+        .fail(fmt::format("grains.nx * grains.ny = {} * {} = {:.0f} grains, more than the {:.0f} a lattice may have",
+                          g.nx, g.ny, n, max_lattice));
   t.read("radius", g.radius, above(0));
   t.read("contact_tolerance", g.contact_tolerance, between(0, 1, false, true));
   return g;
