@@ -16,6 +16,15 @@ if(LAGRAIN_SANITIZE)
   add_link_options(-fsanitize=address,undefined)
 endif()
 
+# Fuzzing needs every object instrumented for coverage and sanitized, so it gets a build dir of its
+# own (tools/fuzz): there lagrain_core is built for fuzz_scene alone.
+option(LAGRAIN_FUZZ "Build the libFuzzer target fuzz_scene, with ASan and UBSan on everything" OFF)
+if(LAGRAIN_FUZZ)
+  add_compile_options(-fsanitize=fuzzer-no-link,address,undefined -fno-omit-frame-pointer
+                      -fno-sanitize-recover=undefined)
+  add_link_options(-fsanitize=address,undefined)
+endif()
+
 find_package(PkgConfig REQUIRED)
 find_package(Eigen3 3.4 REQUIRED NO_MODULE)
 find_package(OpenMP REQUIRED COMPONENTS CXX)
@@ -66,3 +75,10 @@ target_compile_definitions(lagrain_tests PRIVATE LAGRAIN_SOURCE_DIR="${CMAKE_SOU
   LAGRAIN_BINARY="$<TARGET_FILE:lagrain>")
 add_dependencies(lagrain_tests lagrain)
 catch_discover_tests(lagrain_tests WORKING_DIRECTORY ${CMAKE_BINARY_DIR})
+
+if(LAGRAIN_FUZZ)
+  add_executable(fuzz_scene tests/fuzz/fuzz_scene.cpp)
+  target_link_libraries(fuzz_scene PRIVATE lagrain_core)
+  target_link_options(fuzz_scene PRIVATE -fsanitize=fuzzer)
+  set_target_properties(lagrain lagrain_tests PROPERTIES EXCLUDE_FROM_ALL ON)
+endif()

@@ -195,7 +195,6 @@ TEST_CASE("SolveLargerThanMemoryIsRefused") {
   assembly::Model m;
   const int n = 2500 * 2500;
   m.grains.resize(n);
-  m.pairs.resize(2 * n);
   m.free_dofs.resize(3 * n - 3 * 2500);
   CHECK_THROWS_WITH(assembly::check_support(m, "big.toml"),
                     Catch::Matches("big\\.toml: 6250000 grains \\(18742500 free unknowns\\) need about [0-9.]+ GiB "

@@ -1,0 +1,52 @@
+// libFuzzer target: any text, read as a scene and, when it parses, built into a model, ends in a
+// scene or a SceneError, never in a crash, a sanitizer report, a hang or another exception.
+// Built by tools/fuzz (CMake option LAGRAIN_FUZZ); run from a folder holding packing.csv.
+#include <algorithm>
+#include <cmath>
+#include <cstddef>
+#include <cstdint>
+#include <filesystem>
+#include <string>
+#include <system_error>
+import lagrain.scene;
+import lagrain.assembly;
+
+namespace {
+
+// Model building is O(n) but not free; a large lattice says nothing a small one does not.
+constexpr double max_grains = 2000;
+
+// Packing files only from the fuzzing folder and small: elsewhere the fuzzer could name /proc or a
+// huge file, which would be a test of the machine, not of the reader.
+bool packing_allowed(const std::filesystem::path& file) {
+  std::error_code ec;
+  const auto here = std::filesystem::current_path(ec);
+  const auto inside = std::filesystem::relative(file, here, ec);
+  return !ec && !inside.empty() && *inside.begin() != ".." && std::filesystem::file_size(file, ec) <= 100000 && !ec;
+}
+
+// Known defects, reported, skipped so that a run finds new ones: drop each check when it is fixed.
+// A lattice whose extent overflows a double (radius = 1e308): NaN cast to int in find_pairs.
+bool lattice_overflows(const lagrain::scene::GrainsOptions& g) {
+  return !std::isfinite(2 * g.radius * (std::max(g.nx, g.ny) + 1.0));
+}
+
+}  // namespace
+
+extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size) {
+  using namespace lagrain;
+  const std::string text(reinterpret_cast<const char*>(data), size);
+  try {
+    const scene::Scene s = scene::parse_scene(text, "fuzz.toml");
+    if (s.grains.lattice == scene::Lattice::file ? !packing_allowed(s.grains.file)
+                                                 : static_cast<double>(s.grains.nx) * s.grains.ny > max_grains ||
+                                                       lattice_overflows(s.grains))
+      return 0;
+    assembly::build_model(s);
+  } catch (const scene::SceneError&) {
+  } catch (const std::filesystem::filesystem_error& e) {
+    // Known defect, reported: `file = ""` makes resolve_packing call fs::absolute("").
+    if (!e.path1().empty()) throw;
+  }
+  return 0;
+}
