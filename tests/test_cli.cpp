@@ -243,25 +243,24 @@ TEST_CASE("RefusedBadCommandLineKeepsTheFolder") {
   CHECK(snapshot(dir.path / "out") == before);
 }
 
-// Known defects, each reported to be fixed outside these tests: when fixed, drop the tag.
-TEST_CASE("RefusedBadCommandLineInOneLine", "[!shouldfail]") {
+TEST_CASE("RefusedBadCommandLineInOneLine") {
   // CLI11's exit() adds "Run with --help for more information." (tools/lagrain.cpp).
   expect_refused({.scene = good_scene, .names = {"--out"}, .args = "run scene.toml --no-frames"});
 }
 
-TEST_CASE("RefusedValueWithANewlineInOneLine", "[!shouldfail]") {
+TEST_CASE("RefusedValueWithANewlineInOneLine") {
   // The scene module quotes a bad string value as it is, newline included (modules/scene/scene.cpp).
   expect_refused({.scene = good_scene + "method = \"ri\\nks\"\n", .names = {"key 'path.method'"}});
 }
 
-TEST_CASE("RefusedEmptyPackingFileName", "[!shouldfail]") {
+TEST_CASE("RefusedEmptyPackingFileName") {
   // fs::absolute("") throws std::filesystem::filesystem_error past app::run: abort, status 134
   // (resolve_packing, modules/scene/scene.cpp).
   expect_refused({.scene = edit(good_scene, "nx = 4\nny = 3", "lattice = \"file\"\nfile = \"\""),
                   .names = {"key 'grains.file'"}});
 }
 
-TEST_CASE("RefusedLatticeBeyondTheRangeOfDoubles", "[!shouldfail]") {
+TEST_CASE("RefusedLatticeBeyondTheRangeOfDoubles") {
   // radius = 1e308 gives infinite centres; find_pairs casts NaN to int (UB; std::length_error, abort,
   // in a release build: modules/geometry/geometry.cpp:106).
   expect_refused({.scene = edit(good_scene, "ny = 3", "ny = 3\nradius = 1e308"), .names = {"key 'grains.radius'"}});
@@ -285,7 +284,8 @@ TEST_CASE("SolveStoppedEarlyKeepsTheConvergedSteps") {
   std::istringstream path(read(dir.path / "out" / "path.csv"));
   std::string line;
   std::getline(path, line);
-  CHECK(line == "step,lambda,energy,stretch,bend,slide,reaction,iterations,residual,negative_eigenvalues,event");
+  CHECK(line ==
+        "step,lambda,energy,stretch,bend,slide,reaction,iterations,residual,negative_eigenvalues,event,load_displacement");
   int rows = 0;
   double previous_lambda = -1;
   while (std::getline(path, line)) {
@@ -293,7 +293,7 @@ TEST_CASE("SolveStoppedEarlyKeepsTheConvergedSteps") {
     std::vector<std::string> fields;
     std::istringstream row(line);
     for (std::string f; std::getline(row, f, ',');) fields.push_back(f);
-    REQUIRE(fields.size() == 11);
+    REQUIRE(fields.size() == 12);
     CHECK(std::stoi(fields[0]) == rows);
     const double lambda = std::stod(fields[1]);
     CHECK(lambda > previous_lambda);

@@ -14,6 +14,10 @@ int main(int argc, char** argv) {
   // 1. Parse the command line.
   CLI::App cli{"lagrain: equilibrium paths of cohesive granular membranes (rigid rotating discs)"};
   cli.require_subcommand(1);
+  // One line, like every other error of this program (CLI11 would add a second one).
+  cli.failure_message([](const CLI::App*, const CLI::Error& e) {
+    return "lagrain: " + std::string(e.what()) + " (see lagrain --help)\n";
+  });
   auto* run = cli.add_subcommand("run", "trace the equilibrium path of a scene and write the run folder");
   std::string scene_file, out_dir;
   bool no_frames = false;

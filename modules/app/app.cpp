@@ -30,7 +30,14 @@ namespace {
 std::atomic<bool> interrupted{false};
 extern "C" void on_sigint(int) { interrupted = true; }
 
-void error_line(const std::string& what) { std::fprintf(stderr, "lagrain: %s\n", what.c_str()); }
+// Every error is one line: control characters a scene may carry in a value are escaped here, the
+// one place all messages pass.
+void error_line(const std::string& what) {
+  std::string line;
+  for (const unsigned char c : what)
+    line += c == '\n' ? std::string("\\n") : c < 0x20 || c == 0x7f ? fmt::format("\\x{:02x}", c) : std::string(1, char(c));
+  std::fprintf(stderr, "lagrain: %s\n", line.c_str());
+}
 
 std::string read_text(const fs::path& file) {
   std::ifstream in(file, std::ios::binary);
@@ -97,6 +104,9 @@ int run(const std::string& scene_file, const std::string& out_dir, const RunOpti
     model = assembly::build_model(sc);
   } catch (const scene::SceneError& e) {
     error_line(e.what());
+    return 2;
+  } catch (const std::exception& e) {  // e.g. out of memory while building: still refused, not a crash
+    error_line(fmt::format("{}: cannot build the model: {}", scene_file, e.what()));
     return 2;
   }
   const bool frames = sc.render.frames && options.frames;

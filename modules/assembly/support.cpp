@@ -61,30 +61,8 @@ void check_memory(const Model& m, const std::filesystem::path& scene_file) {
         scene_file.string(), m.grains.size(), m.free(), need / gib, share, have / gib));
 }
 
-// Grains joined by interactions, by union-find with path halving and union by size.
-class Clusters {
- public:
-  explicit Clusters(int n) : parent_(n), size_(n, 1) {
-    for (int k = 0; k < n; ++k) parent_[k] = k;
-  }
-  int root(int k) {
-    while (parent_[k] != k) k = parent_[k] = parent_[parent_[k]];
-    return k;
-  }
-  void join(int a, int b) {
-    a = root(a), b = root(b);
-    if (a == b) return;
-    if (size_[a] < size_[b]) std::swap(a, b);
-    parent_[b] = a;
-    size_[a] += size_[b];
-  }
-  int size(int k) { return size_[root(k)]; }
-
- private:
-  std::vector<int> parent_, size_;
-};
-
-// What the prescribed components of one cluster hold. A rigid motion (tx, ty, theta) moves grain k's
+// How the prescribed components of one cluster fail to hold it, in words (whether they do is
+// rigid_support's to say). A rigid motion (tx, ty, theta) moves grain k's
 // x by tx - theta (Y_k - Yc), y by ty + theta (X_k - Xc), rotation by theta; the cluster is held iff
 // only zero keeps every prescribed component, i.e. their rows have rank 3. Solving that system:
 // tx is free iff no x is prescribed, ty iff no y is; theta is forced to 0 by a prescribed rotation,
@@ -92,6 +70,7 @@ class Clusters {
 // the cluster turns about (common X of the y-prescribed grains, common Y of the x-prescribed ones).
 struct Hold {
   int size = 0;
+  bool unheld = false;             // rigid_support pins something of it
   std::vector<int> first;          // its lowest ids, up to `listed`
   bool rotation = false;           // some rotation prescribed
   int xs = 0, ys = 0;              // grains with x, with y prescribed
@@ -110,6 +89,7 @@ struct Hold {
     if (ys == 0) modes.push_back("translate along y");
     if (turns(radius))
       modes.push_back(xs > 0 && ys > 0 ? fmt::format("turn about ({}, {})", y_xmin, x_ymin) : "turn");
+    if (modes.empty()) return "move rigidly";  // the two tolerances disagree at the very edge
     std::string text = modes.front();
     for (std::size_t k = 1; k < modes.size(); ++k) text += (k + 1 < modes.size() ? ", " : " and ") + modes[k];
     return text;
@@ -143,18 +123,22 @@ void check_loose(const Model& m, const std::vector<int>& degree, const std::file
 
 void check_clusters(const Model& m, const std::vector<int>& degree, const std::filesystem::path& scene_file) {
   const int n = static_cast<int>(m.grains.size());
-  Clusters clusters(n);
-  for (const auto& p : m.pairs) clusters.join(p.i, p.j);
+  const Support support = rigid_support(m, std::vector<char>(m.pairs.size(), 1));
+  std::vector<char> pinned(n, 0);
+  for (int d : support.pins) pinned[support.cluster[d / 3]] = 1;
+  std::vector<int> size(n, 0);
+  for (int k = 0; k < n; ++k) ++size[support.cluster[k]];
 
   // One Hold per cluster root, filled in one pass over the grains in id order.
   std::vector<int> index(n, -1);
   std::vector<Hold> holds;
   for (int k = 0; k < n; ++k) {
     if (degree[k] == 0) continue;  // a lone grain is check_loose's
-    const int r = clusters.root(k);
+    const int r = support.cluster[k];
     if (index[r] < 0) {
       index[r] = static_cast<int>(holds.size());
-      holds.emplace_back().size = clusters.size(r);
+      holds.emplace_back().size = size[r];
+      holds.back().unheld = pinned[r];
     }
     Hold& h = holds[index[r]];
     const auto& g = m.grains[k];
@@ -170,7 +154,7 @@ void check_clusters(const Model& m, const std::vector<int>& degree, const std::f
   const Hold* worst = nullptr;
   std::size_t unheld = 0;
   for (const Hold& h : holds)
-    if (h.xs == 0 || h.ys == 0 || h.turns(radius)) {
+    if (h.unheld) {
       if (!worst) worst = &h;
       ++unheld;
     }

@@ -69,6 +69,9 @@ std::vector<Grain> read_packing(const std::filesystem::path& file) {
     if (!x || !y || !r)
       throw SceneError(fmt::format("{}:{}: expected three numbers x,y,radius, got '{}'", name, row, line));
     if (*r <= 0) throw SceneError(fmt::format("{}:{}: radius must be > 0, got '{}'", name, row, line));
+    // Beyond this, differences of centres (and the cell grid's counts) overflow a double.
+    if (std::max({std::abs(*x), std::abs(*y), *r}) > 1e150)
+      throw SceneError(fmt::format("{}:{}: coordinates and radii must lie within +-1e150, got '{}'", name, row, line));
     grains.push_back({*x, *y, *r});
   }
   if (grains.empty()) throw SceneError(fmt::format("{}: the packing file has no grain", name));

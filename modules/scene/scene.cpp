@@ -268,6 +268,7 @@ Table Value::table() const {
 }
 
 fs::path resolve_packing(const Value& v, const fs::path& scene_file) {
+  if (v.string().empty()) v.fail("must name a packing file, got an empty string");
   const fs::path path = fs::absolute(scene_file.parent_path() / v.string()).lexically_normal();
   std::error_code ec;
   if (!fs::exists(path, ec)) v.fail(fmt::format("no such file '{}'", path.string()));
@@ -293,6 +294,10 @@ GrainsOptions read_grains(const Table& t, const fs::path& scene_file) {
         .fail(fmt::format("grains.nx * grains.ny = {} * {} = {:.0f} grains, more than the {:.0f} a lattice may have",
                           g.nx, g.ny, n, max_lattice));
   t.read("radius", g.radius, above(0));
+  // The lattice's extent must stay a (modest) double, or centres and their differences overflow.
+  if (!(2 * g.radius * (std::max(g.nx, g.ny) + 1.0) <= 1e150))
+    t.get("radius") ? t.get("radius")->fail(fmt::format("makes the lattice span beyond 1e150 with nx = {}, ny = {}", g.nx, g.ny))
+                    : t.fail("the lattice spans beyond 1e150");
   t.read("contact_tolerance", g.contact_tolerance, between(0, 1, false, true));
   return g;
 }

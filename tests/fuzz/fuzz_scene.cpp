@@ -25,11 +25,6 @@ bool packing_allowed(const std::filesystem::path& file) {
   return !ec && !inside.empty() && *inside.begin() != ".." && std::filesystem::file_size(file, ec) <= 100000 && !ec;
 }
 
-// Known defects, reported, skipped so that a run finds new ones: drop each check when it is fixed.
-// A lattice whose extent overflows a double (radius = 1e308): NaN cast to int in find_pairs.
-bool lattice_overflows(const lagrain::scene::GrainsOptions& g) {
-  return !std::isfinite(2 * g.radius * (std::max(g.nx, g.ny) + 1.0));
-}
 
 }  // namespace
 
@@ -39,14 +34,10 @@ extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size
   try {
     const scene::Scene s = scene::parse_scene(text, "fuzz.toml");
     if (s.grains.lattice == scene::Lattice::file ? !packing_allowed(s.grains.file)
-                                                 : static_cast<double>(s.grains.nx) * s.grains.ny > max_grains ||
-                                                       lattice_overflows(s.grains))
+                                                 : static_cast<double>(s.grains.nx) * s.grains.ny > max_grains)
       return 0;
     assembly::build_model(s);
   } catch (const scene::SceneError&) {
-  } catch (const std::filesystem::filesystem_error& e) {
-    // Known defect, reported: `file = ""` makes resolve_packing call fs::absolute("").
-    if (!e.path1().empty()) throw;
   }
   return 0;
 }
