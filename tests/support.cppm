@@ -4,6 +4,8 @@ module;
 #include <unistd.h>
 #include <cmath>
 #include <filesystem>
+#include <fstream>
+#include <random>
 #include <functional>
 #include <optional>
 #include <string>
@@ -46,6 +48,24 @@ inline std::filesystem::path scratch(const std::string& name) {
   std::filesystem::create_directories(dir);
   return dir;
 }
+
+// A fresh folder of its own (process id and a random number), removed with its content at scope exit.
+struct TempDir {
+  std::filesystem::path path = scratch("tmp") / std::to_string(std::random_device{}());
+  TempDir() { std::filesystem::create_directories(path); }
+  ~TempDir() {
+    std::error_code ec;
+    std::filesystem::remove_all(path, ec);
+  }
+  TempDir(const TempDir&) = delete;
+  TempDir& operator=(const TempDir&) = delete;
+  // Writes a file (creating its folder) and returns its path.
+  std::filesystem::path write(const std::string& name, const std::string& text) const {
+    std::filesystem::create_directories((path / name).parent_path());
+    std::ofstream(path / name, std::ios::binary) << text;
+    return path / name;
+  }
+};
 
 // A whole path, every step kept.
 struct Traced {

@@ -14,6 +14,7 @@
 #include <sstream>
 #include <string>
 #include <vector>
+import lagrain.testing;
 
 namespace fs = std::filesystem;
 using Catch::Contains;
@@ -28,17 +29,9 @@ std::string read(const fs::path& file) {
 }
 
 // A fresh folder under the system temp dir, removed with its content at scope exit.
-struct TempDir {
-  fs::path path = fs::temp_directory_path() / ("lagrain_cli_" + std::to_string(std::random_device{}()));
+// The shared scratch folder, with io/ for the binary's stdout and stderr.
+struct TempDir : lagrain::testing::TempDir {
   TempDir() { fs::create_directories(path / "io"); }
-  ~TempDir() {
-    std::error_code ec;
-    fs::remove_all(path, ec);
-  }
-  void write(const std::string& name, const std::string& text) const {
-    fs::create_directories((path / name).parent_path());
-    std::ofstream(path / name, std::ios::binary) << text;
-  }
 };
 
 struct Run {
@@ -48,7 +41,7 @@ struct Run {
 };
 
 // Runs `lagrain ARGS` in `dir` with stdout and stderr caught in dir/io/; `env` prefixes the command.
-Run lagrain(const TempDir& dir, const std::string& args, const std::string& env = "") {
+Run run_binary(const TempDir& dir, const std::string& args, const std::string& env = "") {
   const std::string command = "cd '" + dir.path.string() + "' && " + env + " '" LAGRAIN_BINARY "' " + args +
                               " >io/stdout.txt 2>io/stderr.txt </dev/null";
   const auto t0 = std::chrono::steady_clock::now();
@@ -114,7 +107,7 @@ void expect_refused(const Bad& bad) {
   dir.write("out/path.csv", "step,lambda\n0,0\n1,0.5\n");
   const auto before = snapshot(dir.path / "out");
 
-  const Run r = lagrain(dir, bad.args);
+  const Run r = run_binary(dir, bad.args);
   INFO("stderr: " << r.err);
   CHECK(r.status == 2);
   CHECK(std::count(r.err.begin(), r.err.end(), '\n') == 1);
@@ -131,7 +124,7 @@ TEST_CASE("TheGoodSceneReachesTheEnd") {
   // The bad scenes below are one edit away from this one, so their refusals are the edit's.
   const TempDir dir;
   dir.write("scene.toml", good_scene);
-  const Run r = lagrain(dir, "run scene.toml --out out --no-frames");
+  const Run r = run_binary(dir, "run scene.toml --out out --no-frames");
   INFO("stderr: " << r.err);
   CHECK(r.status == 0);
   CHECK(r.err.empty());
@@ -236,7 +229,7 @@ TEST_CASE("RefusedBadCommandLineKeepsTheFolder") {
   dir.write("scene.toml", good_scene);
   dir.write("out/marker.txt", "an earlier run's file\n");
   const auto before = snapshot(dir.path / "out");
-  const Run r = lagrain(dir, "run scene.toml --no-frames");
+  const Run r = run_binary(dir, "run scene.toml --no-frames");
   CHECK(r.status == 2);
   CHECK_THAT(r.err, Contains("--out is required"));
   CHECK(r.seconds < 1.0);
@@ -269,14 +262,14 @@ TEST_CASE("RefusedLatticeBeyondTheRangeOfDoubles") {
 TEST_CASE("RefusedSceneCreatesNoOutputFolder") {
   const TempDir dir;
   dir.write("scene.toml", edit(good_scene, "ux = 0.5", "ux = 0.0"));
-  CHECK(lagrain(dir, "run scene.toml --out fresh/run --no-frames").status == 2);
+  CHECK(run_binary(dir, "run scene.toml --out fresh/run --no-frames").status == 2);
   CHECK(!fs::exists(dir.path / "fresh"));
 }
 
 TEST_CASE("SolveStoppedEarlyKeepsTheConvergedSteps") {
   const TempDir dir;
   dir.write("scene.toml", edit(good_scene, "step = 0.25", "step = 0.05\nmax_steps = 2"));
-  const Run r = lagrain(dir, "run scene.toml --out out --no-frames");
+  const Run r = run_binary(dir, "run scene.toml --out out --no-frames");
   INFO("stderr: " << r.err);
   CHECK(r.status == 1);
   CHECK(std::count(r.err.begin(), r.err.end(), '\n') == 1);
@@ -334,7 +327,7 @@ max_steps = 12
   std::vector<std::map<std::string, std::string>> results;
   for (const char* threads : {"1", "1", "2", "2"}) {
     const std::string out = std::string("out") + std::to_string(results.size());
-    const Run r = lagrain(dir, "run scene.toml --out " + out + " --no-frames", std::string("OMP_NUM_THREADS=") + threads);
+    const Run r = run_binary(dir, "run scene.toml --out " + out + " --no-frames", std::string("OMP_NUM_THREADS=") + threads);
     INFO("OMP_NUM_THREADS=" << threads << " stderr: " << r.err);
     REQUIRE(r.status <= 1);  // reaching lambda_end or not, the steps done must agree
     std::map<std::string, std::string> files;

@@ -10,6 +10,7 @@
 #include <vector>
 import lagrain.scene;
 import lagrain.geometry;
+import lagrain.testing;
 
 using namespace lagrain::scene;
 namespace fs = std::filesystem;
@@ -38,19 +39,7 @@ void check_errors(const std::vector<std::pair<std::string, std::string>>& cases)
   }
 }
 
-// A fresh folder under the system temp dir, removed with its content at scope exit.
-struct TempDir {
-  fs::path path = fs::temp_directory_path() / ("lagrain_test_" + std::to_string(std::random_device{}()));
-  TempDir() { fs::create_directories(path); }
-  ~TempDir() {
-    std::error_code ec;
-    fs::remove_all(path, ec);
-  }
-  fs::path write(const std::string& name, const std::string& text) const {
-    std::ofstream(path / name) << text;
-    return path / name;
-  }
-};
+using lagrain::testing::TempDir;
 
 const char* const example_scene = R"(title = "In-plane shear of a square-packed membrane"
 [grains]

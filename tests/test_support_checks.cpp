@@ -22,18 +22,7 @@ namespace fs = std::filesystem;
 namespace {
 
 // A fresh folder under the system temp dir, removed with its content at scope exit.
-struct TempDir {
-  fs::path path = fs::temp_directory_path() / ("lagrain_support_" + std::to_string(std::random_device{}()));
-  TempDir() { fs::create_directories(path); }
-  ~TempDir() {
-    std::error_code ec;
-    fs::remove_all(path, ec);
-  }
-  fs::path write(const std::string& name, const std::string& text) const {
-    std::ofstream(path / name) << text;
-    return path / name;
-  }
-};
+using lagrain::testing::TempDir;
 
 // A scene on the grains of a packing file, "x,y,radius" rows given as text.
 scene::Scene packing(const TempDir& dir, const std::string& rows) {
