@@ -9,6 +9,7 @@ export module lagrain.testing;
 import lagrain.scene;
 import lagrain.energies;
 import lagrain.assembly;
+import lagrain.continuation;
 
 export namespace lagrain::testing {
 
@@ -33,6 +34,29 @@ inline scene::Constraint constrain(scene::SelectKind kind, std::vector<long> ids
   c.uy = uy;
   c.rotation = rotation;
   return c;
+}
+
+// Uniform stretch: left column held, right column pulled by delta along x.
+inline scene::Scene stretch_block(int nx, int ny, double delta) {
+  auto sc = lattice(nx, ny);
+  sc.constraints.push_back(constrain(scene::SelectKind::left, {}, 0.0, 0.0, 0.0));
+  sc.constraints.push_back(constrain(scene::SelectKind::right, {}, delta, 0.0, 0.0));
+  return sc;
+}
+
+// A traced path with every step kept.
+struct Traced {
+  continuation::Summary summary;
+  std::vector<continuation::Step> steps;
+};
+
+inline Traced trace_all(const assembly::Model& m, const scene::PathOptions& o) {
+  Traced t;
+  t.summary = continuation::trace(m, o, [&](const continuation::Step& s) {
+    t.steps.push_back(s);
+    return true;
+  });
+  return t;
 }
 
 struct Check {

@@ -14,29 +14,10 @@ import lagrain.testing;
 using namespace lagrain;
 using scene::SelectKind;
 
+using testing::stretch_block;
+using testing::trace_all;
+
 namespace {
-
-struct Traced {
-  continuation::Summary summary;
-  std::vector<continuation::Step> steps;
-};
-
-Traced trace_all(const assembly::Model& m, const scene::PathOptions& o) {
-  Traced t;
-  t.summary = continuation::trace(m, o, [&](const continuation::Step& s) {
-    t.steps.push_back(s);
-    return true;
-  });
-  return t;
-}
-
-// Uniform stretch: left column held, right column pulled by delta along x.
-scene::Scene stretch_block(int nx, int ny, double delta) {
-  auto sc = testing::lattice(nx, ny);
-  sc.constraints.push_back(testing::constrain(SelectKind::left, {}, 0.0, 0.0, 0.0));
-  sc.constraints.push_back(testing::constrain(SelectKind::right, {}, delta, 0.0, 0.0));
-  return sc;
-}
 
 // A straight chain along x, grain 0 clamped, the last grain turned by `turn` (free to move).
 scene::Scene bent_chain(int n, double turn) {

@@ -148,6 +148,8 @@ TEST_CASE("MinimalSceneGetsEveryDefault") {
   CHECK(s.path.min_step == 1e-9);
   CHECK(s.path.max_step == 10.0);
   CHECK(s.path.branch == Branch::switch_branch);
+  CHECK(s.path.relax_tolerance == 1e-6);
+  CHECK(s.path.relax_max_iterations == 1000000);
   CHECK(s.render.frames);
   CHECK(s.render.color == ColorField::energy);
   CHECK(s.render.width == 1280);
@@ -184,6 +186,21 @@ branch = "stay"
   CHECK(s.path.method == Method::newton);
   CHECK(s.path.branch == Branch::stay);
   CHECK(s.path.target_iterations == 3);  // the default target follows a smaller max_iterations
+}
+
+TEST_CASE("RelaxKeysParse") {
+  const Scene s = parse("[path]\nmethod = 'relax'\nrelax_tolerance = 1e-8\nrelax_max_iterations = 5000\nstep = 0.1");
+  CHECK(s.path.method == Method::relax);
+  CHECK(s.path.relax_tolerance == 1e-8);
+  CHECK(s.path.relax_max_iterations == 5000);
+  CHECK(s.path.step == 0.1);
+  check_errors({
+      {"[path]\nrelax_tolerance = 'tight'", "test.toml:2: key 'path.relax_tolerance': expected a number, got a string"},
+      {"[path]\nrelax_max_iterations = 1e4", "test.toml:2: key 'path.relax_max_iterations': expected an integer, got a float"},
+      {"[path]\nrelax_tolerence = 1e-6", "test.toml:2: unknown key 'path.relax_tolerence' (did you mean 'relax_tolerance'?)"},
+      {"[failure]\nstretch = 0.1\n[path]\nmethod = 'relax'",
+       "test.toml:4: key 'path.method': \"relax\" does not model [failure]; use \"riks\" or \"newton\""},
+  });
 }
 
 TEST_CASE("SyntaxErrorNamesLine") {
@@ -248,6 +265,9 @@ TEST_CASE("RangeRulesNameKeyAndRange") {
       {"[path]\ntarget_iterations = 30", "test.toml:2: key 'path.target_iterations': must be an integer in [1, 25], got 30"},
       {"[path]\nmin_step = 0", "test.toml:2: key 'path.min_step': must be a number in (0, 1], got 0"},
       {"[path]\nmax_step = 0.5", "test.toml:2: key 'path.max_step': must be a number >= 1, got 0.5"},
+      {"[path]\nrelax_tolerance = 0", "test.toml:2: key 'path.relax_tolerance': must be a number in (0, 1), got 0"},
+      {"[path]\nrelax_tolerance = 1", "test.toml:2: key 'path.relax_tolerance': must be a number in (0, 1), got 1"},
+      {"[path]\nrelax_max_iterations = 0", "test.toml:2: key 'path.relax_max_iterations': must be an integer >= 1, got 0"},
       {"[render]\nwidth = 8", "test.toml:2: key 'render.width': must be an integer in [16, 16384], got 8"},
       {"[render]\nheight = 20000", "test.toml:2: key 'render.height': must be an integer in [16, 16384], got 20000"},
       {"[grains]\nnx = 3000000000", "test.toml:2: key 'grains.nx': must be an integer <= 2147483647, got 3000000000"},
@@ -256,7 +276,7 @@ TEST_CASE("RangeRulesNameKeyAndRange") {
 
 TEST_CASE("UnknownChoiceListsValidOnes") {
   check_errors({
-      {"[path]\nmethod = 'arc'", "test.toml:2: key 'path.method': must be one of \"riks\", \"newton\", got \"arc\""},
+      {"[path]\nmethod = 'arc'", "test.toml:2: key 'path.method': must be one of \"riks\", \"newton\", \"relax\", got \"arc\""},
       {"[path]\nbranch = 'jump'", "test.toml:2: key 'path.branch': must be one of \"switch\", \"stay\", got \"jump\""},
       {"[grains]\nlattice = 'cubic'", "test.toml:2: key 'grains.lattice': must be one of \"square\", \"hexagonal\", \"file\", got \"cubic\""},
       {"[render]\ncolor = 'red'", "test.toml:2: key 'render.color': must be one of \"energy\", \"stretch\", \"bend\", \"slide\", \"rotation\", got \"red\""},

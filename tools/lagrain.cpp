@@ -1,6 +1,7 @@
 // lagrain — the command line.
 //   lagrain run SCENE.toml --out DIR [--no-frames]   trace the equilibrium path, write DIR
 //   lagrain bench                                     timings per Newton iteration (see README)
+//   lagrain work-precision [--scene S] [--out DIR]    seconds against error of each method
 // Exit status: 0 path reached lambda_end; 1 the solve stopped early (converged steps kept);
 // 2 invalid scene or command line (nothing written).
 #include <CLI/CLI.hpp>
@@ -24,11 +25,16 @@ int main(int argc, char** argv) {
   int repeats = 5;
   bench->add_option("--sizes", sizes, "square membranes of these side lengths (default 10 100 316)");
   bench->add_option("--repeats", repeats, "iterations timed per size (median reported)");
+  auto* wp = cli.add_subcommand("work-precision", "time and error of each method against a tight Riks path");
+  std::string wp_scene = "gallery/shear-square.toml", wp_out = "gallery";
+  wp->add_option("--scene", wp_scene, "scene file (TOML)")->capture_default_str();
+  wp->add_option("--out", wp_out, "folder for work-precision.csv and work-precision.png")->capture_default_str();
   try {
     cli.parse(argc, argv);
   } catch (const CLI::ParseError& e) {
     return cli.exit(e) == 0 ? 0 : 2;
   }
   if (*bench) return app::bench(sizes, repeats);
+  if (*wp) return app::work_precision(wp_scene, wp_out);
   return app::run(scene_file, out_dir, no_frames);
 }

@@ -29,8 +29,6 @@ namespace {
 std::atomic<bool> interrupted{false};
 extern "C" void on_sigint(int) { interrupted = true; }
 
-void error_line(const std::string& what) { std::fprintf(stderr, "lagrain: %s\n", what.c_str()); }
-
 std::string read_text(const fs::path& file) {
   std::ifstream in(file, std::ios::binary);
   std::ostringstream s;
@@ -44,6 +42,8 @@ double median(std::vector<double> v) {
 }
 
 }  // namespace
+
+void error_line(const std::string& what) { std::fprintf(stderr, "lagrain: %s\n", what.c_str()); }
 
 int run(const std::string& scene_file, const std::string& out_dir, bool no_frames) {
   // 1. Read and validate everything before touching the output folder.

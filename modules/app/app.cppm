@@ -17,9 +17,17 @@ int run(const std::string& scene_file, const std::string& out_dir, bool no_frame
 // `lagrain bench`: prints per-iteration timings of square membranes with the given side lengths.
 int bench(std::vector<int> sides, int repeats);
 
+// `lagrain work-precision`: seconds against error of Riks (over steps and tolerances), load control
+// and relax on one scene, against a tight Riks reference; writes OUT/work-precision.csv and .png.
+// Returns 0, 1 if a run failed or a file could not be written, 2 for an invalid scene.
+int work_precision(const std::string& scene_file, const std::string& out_dir);
+
 }  // namespace lagrain::app
 
 namespace lagrain::app {
+
+// "lagrain: WHAT" on stderr: the one line of a failure.
+void error_line(const std::string& what);
 
 // What the pictures of a run need of each step.
 struct Snapshot {

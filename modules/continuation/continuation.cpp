@@ -5,6 +5,7 @@ module;
 #include <functional>
 #include <memory>
 #include <string>
+#include <utility>
 #include <vector>
 #include <fmt/format.h>
 module lagrain.continuation;
@@ -85,6 +86,33 @@ std::string Summary::full() const {
   return s;
 }
 
+Summary describe(const assembly::Model& model, const scene::PathOptions& options, int colours, std::string method) {
+  Summary s;
+  s.method = std::move(method);
+  s.grains = static_cast<int>(model.grains.size());
+  s.pairs = static_cast<int>(model.pairs.size());
+  s.unknowns = model.dofs();
+  s.free = model.free();
+  s.colours = colours;
+  s.lambda_end = options.lambda_end;
+  s.tolerance = options.tolerance;
+  s.initial_step = options.step;
+  return s;
+}
+
+std::vector<double> free_weights(const assembly::Model& model) {
+  std::vector<double> w(model.free());
+  for (int f = 0; f < model.free(); ++f)
+    w[f] = model.free_dofs[f] % 3 == 2 ? model.length_scale * model.length_scale : 1.0;
+  return w;
+}
+
+double load_displacement(const assembly::Model& model, const std::vector<double>& u) {
+  double w = 0;
+  for (int f = 0; f < model.free(); ++f) w += model.load[model.free_dofs[f]] * u[model.free_dofs[f]];
+  return w;
+}
+
 namespace {
 
 using Clock = std::chrono::steady_clock;
@@ -123,15 +151,7 @@ class Tracer {
       : m_(model), o_(options), observer_(observer), riks_(options.method == scene::Method::riks),
         dir_(options.lambda_end > 0 ? 1 : -1), active_(model.pairs.size(), 1) {
     rebuild();
-    summary_.method = riks_ ? "riks" : "newton";
-    summary_.grains = static_cast<int>(m_.grains.size());
-    summary_.pairs = static_cast<int>(m_.pairs.size());
-    summary_.unknowns = m_.dofs();
-    summary_.free = m_.free();
-    summary_.colours = asm_->colours();
-    summary_.lambda_end = o_.lambda_end;
-    summary_.tolerance = o_.tolerance;
-    summary_.initial_step = o_.step;
+    summary_ = describe(m_, o_, asm_->colours(), riks_ ? "riks" : "newton");
   }
 
   Summary run() {
@@ -171,9 +191,7 @@ class Tracer {
     }
     asm_ = std::make_unique<assembly::Assembler>(m_);
     solver_ = std::make_unique<linalg::SparseSolver>();
-    weight_.resize(m_.free());
-    for (int f = 0; f < m_.free(); ++f)  // rotations weighed by the mean radius: metres and radians do not mix
-      weight_[f] = m_.free_dofs[f] % 3 == 2 ? m_.length_scale * m_.length_scale : 1.0;
+    weight_ = free_weights(m_);
     mode_.clear();
   }
 
@@ -380,9 +398,7 @@ class Tracer {
 
   // Copies the evaluation at the converged point (later evaluations overwrite ev_).
   void keep(Solved& s) const {
-    double w = 0;
-    for (int f = 0; f < m_.free(); ++f) w += m_.load[m_.free_dofs[f]] * s.x.u[m_.free_dofs[f]];
-    s.load_displacement = w;
+    s.load_displacement = load_displacement(m_, s.x.u);
     s.stretch = ev_.stretch;
     s.bend = ev_.bend;
     s.slide = ev_.slide;
@@ -845,6 +861,7 @@ class Tracer {
 }  // namespace
 
 Summary trace(const assembly::Model& model, const scene::PathOptions& options, const Observer& observer) {
+  if (options.method == scene::Method::relax) return relax(model, options, observer);
   Tracer tracer(model, options, observer);
   return tracer.run();
 }

@@ -93,3 +93,17 @@ using Observer = std::function<bool(const Step&)>;
 Summary trace(const assembly::Model& model, const scene::PathOptions& options, const Observer& observer);
 
 }  // namespace lagrain::continuation
+
+// Shared by the implementation units (continuation.cpp: Riks and load control; relax.cpp), not exported.
+namespace lagrain::continuation {
+
+// method = "relax": FIRE at each lambda (relax.cpp).
+Summary relax(const assembly::Model& model, const scene::PathOptions& options, const Observer& observer);
+// The "Problem" and "Asked" parts of a summary.
+Summary describe(const assembly::Model& model, const scene::PathOptions& options, int colours, std::string method);
+// Per free unknown: 1 for x and y, the mean radius squared for rotations (metres and radians do not mix).
+std::vector<double> free_weights(const assembly::Model& model);
+// f . u over the free unknowns: the displacement the loads work through.
+double load_displacement(const assembly::Model& model, const std::vector<double>& u);
+
+}  // namespace lagrain::continuation

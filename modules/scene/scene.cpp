@@ -63,7 +63,8 @@ constexpr Choice<SelectKind> select_kinds[] = {
     {"bottom", SelectKind::bottom}, {"top", SelectKind::top}, {"left", SelectKind::left},
     {"right", SelectKind::right},   {"all", SelectKind::all}, {"ids", SelectKind::ids},
     {"box", SelectKind::box}};
-constexpr Choice<Method> methods[] = {{"riks", Method::riks}, {"newton", Method::newton}};
+constexpr Choice<Method> methods[] = {
+    {"riks", Method::riks}, {"newton", Method::newton}, {"relax", Method::relax}};
 constexpr Choice<Branch> branches[] = {{"switch", Branch::switch_branch}, {"stay", Branch::stay}};
 constexpr Choice<ColorField> colors[] = {
     {"energy", ColorField::energy}, {"stretch", ColorField::stretch}, {"bend", ColorField::bend},
@@ -385,7 +386,7 @@ Load read_load(const Table& t) {
 
 PathOptions read_path(const Table& t) {
   t.allow({"method", "lambda_end", "step", "max_steps", "tolerance", "max_iterations", "target_iterations",
-           "min_step", "max_step", "branch"});
+           "min_step", "max_step", "branch", "relax_tolerance", "relax_max_iterations"});
   PathOptions p;
   t.read("method", p.method, methods);
   t.read("lambda_end", p.lambda_end);
@@ -400,6 +401,8 @@ PathOptions read_path(const Table& t) {
   t.read("min_step", p.min_step, between(0, 1, true, false));
   t.read("max_step", p.max_step, at_least(1));
   t.read("branch", p.branch, branches);
+  t.read("relax_tolerance", p.relax_tolerance, between(0, 1, true, true));
+  t.read("relax_max_iterations", p.relax_max_iterations, at_least(1));
   return p;
 }
 
@@ -435,7 +438,12 @@ Scene parse_scene(const std::string& text, const fs::path& file) {
   if (auto t = top.table("failure")) scene.failure = read_failure(*t);
   for (const Table& t : top.tables("constraint")) scene.constraints.push_back(read_constraint(t));
   for (const Table& t : top.tables("load")) scene.loads.push_back(read_load(t));
-  if (auto t = top.table("path")) scene.path = read_path(*t);
+  if (auto t = top.table("path")) {
+    scene.path = read_path(*t);
+    // Dynamic relaxation has no cut-back to locate a threshold, so it would step over failures.
+    if (scene.path.method == Method::relax && scene.failure.any())
+      t->get("method")->fail("\"relax\" does not model [failure]; use \"riks\" or \"newton\"");
+  }
   if (auto t = top.table("render")) scene.render = read_render(*t);
   return scene;
 }

@@ -82,7 +82,7 @@ struct Load {
   double fx = 0.0, fy = 0.0, moment = 0.0;
 };
 
-enum class Method { riks, newton };
+enum class Method { riks, newton, relax };
 enum class Branch { switch_branch, stay };
 
 struct PathOptions {
@@ -96,6 +96,8 @@ struct PathOptions {
   double min_step = 1e-9;       // relative to `step`: cut-backs stop here and the run fails
   double max_step = 10.0;       // relative to `step`: growth stops here
   Branch branch = Branch::switch_branch;  // at a simple bifurcation
+  double relax_tolerance = 1e-6;      // relax: relative residual (as `tolerance`) that ends FIRE at a lambda
+  int relax_max_iterations = 1000000; // relax: FIRE iterations per lambda before the run fails
 };
 
 enum class ColorField { energy, stretch, bend, slide, rotation };
