@@ -15,6 +15,7 @@ module;
 #include <string>
 #include <vector>
 #include <fmt/format.h>
+#include <omp.h>
 module lagrain.app;
 import lagrain.scene;
 import lagrain.assembly;
@@ -114,6 +115,9 @@ int work_precision(const std::string& scene_file, const std::string& out_dir) {
     error_line(e.what());
     return 2;
   }
+  // One thread: at this size threads only add a barrier per colour, which stalls whenever other work
+  // shares the cores and would time the machine's load rather than the methods.
+  omp_set_num_threads(1);
   const auto started = Clock::now();
   scene::PathOptions base = sc.path;
   base.max_steps = 1000000;  // the sweeps ask for steps far below the scene's own
@@ -143,7 +147,8 @@ int work_precision(const std::string& scene_file, const std::string& out_dir) {
   };
 
   try {
-    std::printf("work-precision on %s: %zu grains, %d free unknowns; relax capped at %d FIRE iterations per lambda\n",
+    std::printf("work-precision on %s: %zu grains, %d free unknowns, one thread; relax capped at %d FIRE iterations "
+                "per lambda\n",
                 scene_file.c_str(), model.grains.size(), model.free(), relax_cap);
     // Wall times share the cores with whatever else runs: the load says how much.
     if (double load[1]; getloadavg(load, 1) == 1) std::printf("load average at the start: %.2f\n", load[0]);
@@ -163,7 +168,7 @@ int work_precision(const std::string& scene_file, const std::string& out_dir) {
 
     std::string csv = "method,setting,seconds,error\n";
     render::Chart chart;
-    chart.title = fmt::format("{}: error = max |R - R_ref| / max |R_ref|, R linear between steps",
+    chart.title = fmt::format("{}: error = max|R - R_ref| / max|R_ref|, R linear between steps",
                               fs::path(scene_file).stem().string());
     chart.xlabel = "seconds per path (median of 3 when under 1 s)";
     chart.ylabel = "reaction error";
@@ -221,7 +226,7 @@ int work_precision(const std::string& scene_file, const std::string& out_dir) {
     for (const auto& pts : results)
       for (const auto& p : pts)
         if (p.error > 0) lo = std::min(lo, p.error), hi = std::max(hi, p.error);
-    std::printf("errors span %.3g .. %.3g (%.1f decades); wrote %s and %s in %.1f s\n", lo, hi, std::log10(hi / lo),
+    std::printf("errors span %.3g .. %.3g (%.2f decades); wrote %s and %s in %.1f s\n", lo, hi, std::log10(hi / lo),
                 (dir / "work-precision.csv").c_str(), (dir / "work-precision.png").c_str(),
                 std::chrono::duration<double>(Clock::now() - started).count());
     return failures == 0 ? 0 : 1;
