@@ -67,7 +67,15 @@ struct TempDir {
   }
 };
 
-// A whole path, every step kept.
+// Uniform stretch: left column held, right column pulled by delta along x.
+inline scene::Scene stretch_block(int nx, int ny, double delta) {
+  auto sc = lattice(nx, ny);
+  sc.constraints.push_back(constrain(scene::SelectKind::left, {}, 0.0, 0.0, 0.0));
+  sc.constraints.push_back(constrain(scene::SelectKind::right, {}, delta, 0.0, 0.0));
+  return sc;
+}
+
+// A traced path with every step kept.
 struct Traced {
   continuation::Summary summary;
   std::vector<continuation::Step> steps;

@@ -16,15 +16,9 @@ using testing::trace_all;
 using testing::Traced;
 using scene::SelectKind;
 
-namespace {
+using testing::stretch_block;
 
-// Uniform stretch: left column held, right column pulled by delta along x.
-scene::Scene stretch_block(int nx, int ny, double delta) {
-  auto sc = testing::lattice(nx, ny);
-  sc.constraints.push_back(testing::constrain(SelectKind::left, {}, 0.0, 0.0, 0.0));
-  sc.constraints.push_back(testing::constrain(SelectKind::right, {}, delta, 0.0, 0.0));
-  return sc;
-}
+namespace {
 
 // A straight chain along x, grain 0 clamped, the last grain turned by `turn` (free to move).
 scene::Scene bent_chain(int n, double turn) {

@@ -2,6 +2,7 @@
 //   lagrain run SCENE.toml --out DIR [--no-frames]   trace the equilibrium path, write DIR
 //   lagrain bench                                     timings per Newton iteration (see README)
 //   lagrain gallery [--dir gallery] [--work out/gallery]   run every gallery scene, write gallery/images
+//   lagrain work-precision [--scene S] [--out DIR]    seconds against error of each method
 // Exit status: 0 path reached lambda_end; 1 the solve stopped early (converged steps kept);
 // 2 invalid scene or command line (nothing written).
 #include <CLI/CLI.hpp>
@@ -36,6 +37,10 @@ int main(int argc, char** argv) {
   gallery->add_option("--dir", gallery_dir, "folder of the gallery scenes (*.toml); pictures go to its images/")
       ->capture_default_str();
   gallery->add_option("--work", work_dir, "where the run folders go, one per scene")->capture_default_str();
+  auto* wp = cli.add_subcommand("work-precision", "time and error of each method against a tight Riks path");
+  std::string wp_scene = "gallery/shear-square.toml", wp_out = "gallery";
+  wp->add_option("--scene", wp_scene, "scene file (TOML)")->capture_default_str();
+  wp->add_option("--out", wp_out, "folder for work-precision.csv and work-precision.png")->capture_default_str();
   try {
     cli.parse(argc, argv);
   } catch (const CLI::ParseError& e) {
@@ -43,5 +48,6 @@ int main(int argc, char** argv) {
   }
   if (*bench) return app::bench(bench_options);
   if (*gallery) return app::gallery(gallery_dir, work_dir);
+  if (*wp) return app::work_precision(wp_scene, wp_out);
   return app::run(scene_file, out_dir, {.frames = !no_frames, .resume = resume});
 }

@@ -30,15 +30,6 @@ namespace {
 std::atomic<bool> interrupted{false};
 extern "C" void on_sigint(int) { interrupted = true; }
 
-// Every error is one line: control characters a scene may carry in a value are escaped here, the
-// one place all messages pass.
-void error_line(const std::string& what) {
-  std::string line;
-  for (const unsigned char c : what)
-    line += c == '\n' ? std::string("\\n") : c < 0x20 || c == 0x7f ? fmt::format("\\x{:02x}", c) : std::string(1, char(c));
-  std::fprintf(stderr, "lagrain: %s\n", line.c_str());
-}
-
 std::string read_text(const fs::path& file) {
   std::ifstream in(file, std::ios::binary);
   std::ostringstream s;
@@ -52,6 +43,15 @@ double median(std::vector<double> v) {
 }
 
 }  // namespace
+
+// Every error is one line: control characters a scene may carry in a value are escaped here, the
+// one place all messages pass.
+void error_line(const std::string& what) {
+  std::string line;
+  for (const unsigned char c : what)
+    line += c == '\n' ? std::string("\\n") : c < 0x20 || c == 0x7f ? fmt::format("\\x{:02x}", c) : std::string(1, char(c));
+  std::fprintf(stderr, "lagrain: %s\n", line.c_str());
+}
 
 namespace {
 

@@ -38,9 +38,17 @@ int bench(const BenchOptions& options);
 // Returns 0 if every scene reached lambda_end, 1 if any failed, 2 if there is no scene.
 int gallery(const std::string& gallery_dir, const std::string& work_dir);
 
+// `lagrain work-precision`: seconds against error of Riks (over steps and tolerances), load control
+// and relax on one scene, against a tight Riks reference; writes OUT/work-precision.csv and .png.
+// Returns 0, 1 if a run failed or a file could not be written, 2 for an invalid scene.
+int work_precision(const std::string& scene_file, const std::string& out_dir);
+
 }  // namespace lagrain::app
 
 namespace lagrain::app {
+
+// "lagrain: WHAT" on stderr: the one line of a failure.
+void error_line(const std::string& what);
 
 // What the pictures of a run need of each step.
 struct Snapshot {
