@@ -128,7 +128,8 @@ frames = false
   const double rmean = rsum / n;
   for (const auto& p : pairs)
     kmax = std::max({kmax, num(p, "a"), num(p, "c"), num(p, "b") / (rmean * rmean)});
-  const double tiny = 1e-3 * kmax * rmean;  // README, "Convergence"
+  const int free_components = 3 * n - static_cast<int>(constraints.size());
+  const double tiny = 1e-3 * kmax * rmean * std::sqrt(free_components);  // README, "Convergence"
 
   // 2. Every state against its path.csv row.
   const auto path = read_csv(out / "path.csv");

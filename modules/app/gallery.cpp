@@ -126,6 +126,10 @@ int gallery(const std::string& gallery_dir, const std::string& work_dir) {
   }
   std::printf("gallery: %zu scenes, %d failed, %.1f s\n", scenes.size(), failed,
               std::chrono::duration<double>(Clock::now() - start).count());
+  // The work-precision chart of the shear scene belongs to the gallery too; its seconds are
+  // measured, so of everything here only they differ from one run to the next.
+  const fs::path shear = fs::path(gallery_dir) / "shear-square.toml";
+  if (fs::exists(shear) && work_precision(shear.string(), gallery_dir) != 0) ++failed;
   return failed ? 1 : 0;
 }
 

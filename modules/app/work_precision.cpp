@@ -123,7 +123,7 @@ int work_precision(const std::string& scene_file, const std::string& out_dir) {
   base.max_steps = 1000000;  // the sweeps ask for steps far below the scene's own
 
   const std::vector<Sweep> sweeps = {
-      {"riks_step", "Riks, arc-length step 0.4 ... 0.0125", {31, 119, 180}, {0.4, 0.2, 0.1, 0.05, 0.025, 0.0125},
+      {"riks_step", "Riks, arc-length step 0.4 ... 0.00625", {31, 119, 180}, {0.4, 0.2, 0.1, 0.05, 0.025, 0.0125, 0.00625},
        [](scene::PathOptions o, double v) {
          o.method = scene::Method::riks, o.step = v, o.max_step = 1;
          return o;
@@ -133,7 +133,7 @@ int work_precision(const std::string& scene_file, const std::string& out_dir) {
          o.method = scene::Method::riks, o.step = 0.05, o.max_step = 1, o.tolerance = v;
          return o;
        }},
-      {"newton_step", "load control, increment 0.4 ... 0.0125", {255, 127, 14}, {0.4, 0.2, 0.1, 0.05, 0.025, 0.0125},
+      {"newton_step", "load control, increment 0.4 ... 0.00625", {255, 127, 14}, {0.4, 0.2, 0.1, 0.05, 0.025, 0.0125, 0.00625},
        [](scene::PathOptions o, double v) {
          o.method = scene::Method::newton, o.step = v;
          return o;
@@ -154,7 +154,7 @@ int work_precision(const std::string& scene_file, const std::string& out_dir) {
     if (double load[1]; getloadavg(load, 1) == 1) std::printf("load average at the start: %.2f\n", load[0]);
     std::fflush(stdout);
     scene::PathOptions ref_options = base;
-    ref_options.method = scene::Method::riks, ref_options.tolerance = 1e-11, ref_options.step = 0.005,
+    ref_options.method = scene::Method::riks, ref_options.tolerance = 1e-12, ref_options.step = 0.005,
     ref_options.max_step = 1;
     double ref_seconds = 0;
     const Path ref = trace_path(model, ref_options, ref_seconds);
@@ -162,7 +162,7 @@ int work_precision(const std::string& scene_file, const std::string& out_dir) {
       error_line("the reference path failed: " + ref.summary.message);
       return 1;
     }
-    std::printf("reference: Riks, tolerance 1e-11, step 0.005: %zu steps, %.3f s\n", ref.lambda.size() - 1, ref_seconds);
+    std::printf("reference: Riks, tolerance 1e-12, step 0.005: %zu steps, %.3f s\n", ref.lambda.size() - 1, ref_seconds);
     std::printf("%-16s %10s %12s %12s %8s %10s\n", "method", "setting", "seconds", "error", "steps", "iterations");
     std::fflush(stdout);
 

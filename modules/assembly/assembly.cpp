@@ -176,7 +176,7 @@ Model build_model(const scene::Scene& scene) {
     m.constants.push_back(k);
     kmax = std::max({kmax, k.a, k.c, k.b / (m.length_scale * m.length_scale)});
   }
-  m.force_scale = 1e-3 * (kmax > 0 ? kmax : 1.0) * m.length_scale;
+  const double pair_force = 1e-3 * (kmax > 0 ? kmax : 1.0) * m.length_scale;
 
   // Failure thresholds: a generator of their own, four factors per pair whatever is scattered.
   const auto& fo = scene.failure;
@@ -227,6 +227,10 @@ Model build_model(const scene::Scene& scene) {
       m.free_dofs.push_back(dof);
     }
   }
+
+  // The 2-norm of a pair force of a strain of r/1000 on every free component: the residual's own
+  // round-off (eps k r per pair) grows as sqrt(free) too, so the floor stays reachable at any size.
+  m.force_scale = pair_force * std::sqrt(std::max<double>(m.free(), 1));
 
   m.load.assign(N, 0.0);
   for (std::size_t l = 0; l < scene.loads.size(); ++l) {

@@ -41,8 +41,8 @@ struct Model {
   bool stretch_both_signs = false;   // compression reaching the stretch threshold breaks too
   std::vector<double> load;          // per unknown: external load per unit lambda
   double length_scale = 1;           // mean radius: weighs rotations in norms
-  double force_scale = 1;            // 1e-3 max(a, c, b/r^2) r: the force of a strain of r/1000,
-                                     // the floor of the convergence test's reference
+  double force_scale = 1;            // 1e-3 max(a, c, b/r^2) r sqrt(free): a force of a strain of
+                                     // r/1000 on every free component; the convergence test's floor
   int dofs() const { return static_cast<int>(free_index.size()); }
   int free() const { return static_cast<int>(free_dofs.size()); }
   bool loaded() const;               // any non-zero load

@@ -414,7 +414,9 @@ class Tracer {
       }
     } else {
       double l1 = x0.lambda + dir_ * sigma;
-      if (land && crossed_end(l1)) {
+      // A running sum of increments misses lambda_end by round-off: that is the last step, not a
+      // tiny extra one.
+      if (land && (crossed_end(l1) || std::abs(l1 - o_.lambda_end) <= 1e-9 * o_.step)) {
         l1 = o_.lambda_end;
         out.landed = true;
       }
