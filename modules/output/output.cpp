@@ -136,7 +136,7 @@ struct Out {
   template <class T> void put(const T& v) { bytes.append(reinterpret_cast<const char*>(&v), sizeof v); }
   template <class T> void put(const std::vector<T>& v) {
     put(static_cast<std::uint64_t>(v.size()));
-    bytes.append(reinterpret_cast<const char*>(v.data()), v.size() * sizeof(T));
+    if (!v.empty()) bytes.append(reinterpret_cast<const char*>(v.data()), v.size() * sizeof(T));  // data() may be null
   }
   void put(const std::string& s) {
     put(static_cast<std::uint64_t>(s.size()));
@@ -160,7 +160,7 @@ struct In {
     get(n);
     need(n * sizeof(T));
     v.resize(n);
-    std::memcpy(v.data(), bytes.data() + at, n * sizeof(T));
+    if (n) std::memcpy(v.data(), bytes.data() + at, n * sizeof(T));  // an empty vector's data() may be null
     at += n * sizeof(T);
   }
   void get(std::string& s) {
