@@ -107,6 +107,16 @@ std::vector<double> free_weights(const assembly::Model& model) {
   return w;
 }
 
+void take_solver_stats(Summary& s, const linalg::SolverStats& st) {
+  s.analyze_seconds = st.analyze_seconds;
+  s.factorize_seconds = st.factorize_seconds;
+  s.solve_seconds = st.solve_seconds;
+  s.factorizations = st.factorizations;
+  s.solves = st.solves;
+  s.factor_nonzeros = st.factor_nonzeros;
+  s.ordering = st.ordering;
+}
+
 double load_displacement(const assembly::Model& model, const std::vector<double>& u) {
   double w = 0;
   for (int f = 0; f < model.free(); ++f) w += model.load[model.free_dofs[f]] * u[model.free_dofs[f]];
@@ -908,15 +918,14 @@ class Tracer {
   Summary finish(Termination t, std::string message) {
     summary_.termination = t;
     summary_.message = std::move(message);
-    const auto& st = solver_->stats();
-    summary_.analyze_seconds = past_.analyze_seconds + st.analyze_seconds;
-    summary_.factorize_seconds = past_.factorize_seconds + st.factorize_seconds;
-    summary_.solve_seconds = past_.solve_seconds + st.solve_seconds;
-    summary_.factorizations = past_.factorizations + st.factorizations;
-    summary_.solves = past_.solves + st.solves;
+    linalg::SolverStats st = solver_->stats();  // plus those of solvers replaced after pinning
+    st.analyze_seconds += past_.analyze_seconds;
+    st.factorize_seconds += past_.factorize_seconds;
+    st.solve_seconds += past_.solve_seconds;
+    st.factorizations += past_.factorizations;
+    st.solves += past_.solves;
+    take_solver_stats(summary_, st);
     measure_band();
-    summary_.factor_nonzeros = st.factor_nonzeros;
-    summary_.ordering = st.ordering;
     summary_.total_seconds = std::chrono::duration<double>(Clock::now() - start_).count();
     return summary_;
   }

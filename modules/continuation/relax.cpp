@@ -155,14 +155,7 @@ class Relaxer {
   Summary finish(Termination t, std::string message) {
     summary_.termination = t;
     summary_.message = std::move(message);
-    const auto& st = solver_.stats();
-    summary_.analyze_seconds = st.analyze_seconds;
-    summary_.factorize_seconds = st.factorize_seconds;
-    summary_.solve_seconds = st.solve_seconds;
-    summary_.factorizations = st.factorizations;
-    summary_.solves = st.solves;
-    summary_.factor_nonzeros = st.factor_nonzeros;
-    summary_.ordering = st.ordering;
+    take_solver_stats(summary_, solver_.stats());
     summary_.total_seconds = std::chrono::duration<double>(Clock::now() - start_).count();
     return summary_;
   }
