@@ -133,16 +133,20 @@ void freeze(Model& m, const std::vector<int>& pins, const std::vector<double>& u
       u0.push_back(u[d]);
     }
   }
+  set_prescribed(m, std::move(dofs), std::move(ubar), std::move(u0));
+}
+
+void set_prescribed(Model& m, std::vector<int> dofs, std::vector<double> ubar, std::vector<double> u0) {
   m.prescribed_dofs = std::move(dofs);
   m.ubar = std::move(ubar);
   m.u0 = std::move(u0);
   m.free_dofs.clear();
+  std::size_t q = 0;
   for (int d = 0; d < m.dofs(); ++d) {
-    m.free_index[d] = -1;
-    if (!std::binary_search(m.prescribed_dofs.begin(), m.prescribed_dofs.end(), d)) {
-      m.free_index[d] = static_cast<int>(m.free_dofs.size());
-      m.free_dofs.push_back(d);
-    }
+    const bool prescribed = q < m.prescribed_dofs.size() && m.prescribed_dofs[q] == d;
+    q += prescribed;
+    m.free_index[d] = prescribed ? -1 : static_cast<int>(m.free_dofs.size());
+    if (!prescribed) m.free_dofs.push_back(d);
   }
 }
 
@@ -216,17 +220,13 @@ Model build_model(const scene::Scene& scene) {
         value[dof] = *comp[d];
       }
   }
+  std::vector<int> dofs;
+  std::vector<double> ubar;
+  for (int dof = 0; dof < N; ++dof)
+    if (set_by[dof]) dofs.push_back(dof), ubar.push_back(value[dof]);
   m.free_index.assign(N, -1);
-  for (int dof = 0; dof < N; ++dof) {
-    if (set_by[dof]) {
-      m.prescribed_dofs.push_back(dof);
-      m.ubar.push_back(value[dof]);
-      m.u0.push_back(0.0);
-    } else {
-      m.free_index[dof] = static_cast<int>(m.free_dofs.size());
-      m.free_dofs.push_back(dof);
-    }
-  }
+  const std::size_t prescribed = dofs.size();
+  set_prescribed(m, std::move(dofs), std::move(ubar), std::vector<double>(prescribed, 0.0));
 
   // The 2-norm of a pair force of a strain of r/1000 on every free component: the residual's own
   // round-off (eps k r per pair) grows as sqrt(free) too, so the floor stays reachable at any size.

@@ -108,6 +108,9 @@ struct Support {
 };
 Support rigid_support(const Model& model, const std::vector<char>& active);
 
+// Sets the prescribed unknowns (ascending) with their ubar and u0; the free ones follow from them.
+void set_prescribed(Model& model, std::vector<int> dofs, std::vector<double> ubar, std::vector<double> u0);
+
 // Makes these free unknowns prescribed at their values in u (u0 = u, ubar = 0): a cluster cut loose
 // is held where it is without stressing it.
 void freeze(Model& model, const std::vector<int>& dofs, const std::vector<double>& u);

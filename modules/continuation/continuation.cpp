@@ -192,17 +192,7 @@ class Tracer {
   // equilibrium re-evaluated (the same numbers: assembly is deterministic), the loop state restored.
   Summary resume(const Checkpoint& c) {
     start_ = Clock::now();
-    m_.prescribed_dofs = c.prescribed_dofs;
-    m_.ubar = c.ubar;
-    m_.u0 = c.u0;
-    m_.free_dofs.clear();
-    for (int d = 0; d < m_.dofs(); ++d) {
-      m_.free_index[d] = -1;
-      if (!std::binary_search(m_.prescribed_dofs.begin(), m_.prescribed_dofs.end(), d)) {
-        m_.free_index[d] = static_cast<int>(m_.free_dofs.size());
-        m_.free_dofs.push_back(d);
-      }
-    }
+    assembly::set_prescribed(m_, c.prescribed_dofs, c.ubar, c.u0);
     active_ = c.active;
     for (std::size_t p = 0; p < active_.size(); ++p)
       if (!active_[p]) m_.constants[p] = {0, 0, 0};
