@@ -30,13 +30,6 @@ namespace {
 std::atomic<bool> interrupted{false};
 extern "C" void on_sigint(int) { interrupted = true; }
 
-std::string read_text(const fs::path& file) {
-  std::ifstream in(file, std::ios::binary);
-  std::ostringstream s;
-  s << in.rdbuf();
-  return s.str();
-}
-
 double median(std::vector<double> v) {
   std::sort(v.begin(), v.end());
   return v.empty() ? 0 : v[v.size() / 2];
@@ -118,12 +111,12 @@ int run(const std::string& scene_file, const std::string& out_dir, const RunOpti
       error_line(fmt::format("--resume: {} holds no run to resume (no scene.toml)", dir.string()));
       return 2;
     }
-    if (read_text(dir / "scene.toml") != read_text(sc.file)) {
-      error_line(fmt::format("--resume: {} holds a run of another scene ({} differs from {})", dir.string(),
-                             (dir / "scene.toml").string(), sc.file.string()));
-      return 2;
-    }
     try {
+      if (output::read_all(dir / "scene.toml") != output::read_all(sc.file)) {
+        error_line(fmt::format("--resume: {} holds a run of another scene ({} differs from {})", dir.string(),
+                               (dir / "scene.toml").string(), sc.file.string()));
+        return 2;
+      }
       checkpoint = output::read_checkpoint(dir / "checkpoint.bin");
     } catch (const std::exception& e) {
       error_line(fmt::format("--resume: {}", e.what()));
@@ -137,7 +130,7 @@ int run(const std::string& scene_file, const std::string& out_dir, const RunOpti
   std::signal(SIGINT, on_sigint);
   try {
     output::RunWriter writer = options.resume ? output::RunWriter(out_dir, model, checkpoint.step)
-                                              : output::RunWriter(out_dir, model, read_text(sc.file));
+                                              : output::RunWriter(out_dir, model, output::read_all(sc.file));
     std::vector<Snapshot> snapshots;
     if (options.resume) snapshots = written_steps(out_dir, model, frames);
     auto observer = [&](const continuation::Step& s) {

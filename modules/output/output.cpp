@@ -122,14 +122,6 @@ std::string rows_before(const std::string& text, int from, int column) {
   return out;
 }
 
-std::string read_all(const fs::path& file) {
-  std::ifstream in(file, std::ios::binary);
-  if (!in) throw std::runtime_error(fmt::format("cannot read {}", file.string()));
-  std::ostringstream s;
-  s << in.rdbuf();
-  return s.str();
-}
-
 // Little helpers for the checkpoint's binary layout: sizes as 64-bit, values as their bytes.
 struct Out {
   std::string bytes;
@@ -198,6 +190,14 @@ struct Reader : In {
 };
 
 }  // namespace
+
+std::string read_all(const fs::path& file) {
+  std::ifstream in(file, std::ios::binary);
+  if (!in) throw std::runtime_error(fmt::format("cannot read {}", file.string()));
+  std::ostringstream s;
+  s << in.rdbuf();
+  return s.str();
+}
 
 void RunWriter::checkpoint(const continuation::Checkpoint& c) {
   Writer w;

@@ -14,6 +14,9 @@ export namespace lagrain::output {
 // Writes text to file atomically; throws std::runtime_error naming the path on any failure.
 void write_atomic(const std::filesystem::path& file, const std::string& text);
 
+// The whole file; throws std::runtime_error naming it if it cannot be read.
+std::string read_all(const std::filesystem::path& file);
+
 // 17 significant digits: reads back to the same double.
 std::string number(double v);
 
