@@ -46,6 +46,7 @@ target_sources(lagrain_core PUBLIC FILE_SET CXX_MODULES BASE_DIRS modules FILES
   modules/scene/scene.cppm
   modules/geometry/geometry.cppm
   modules/energies/energies.cppm
+  modules/energies/contact.cppm
   modules/linalg/linalg.cppm
   modules/assembly/assembly.cppm
   modules/continuation/continuation.cppm

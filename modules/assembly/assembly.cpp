@@ -41,7 +41,7 @@ void apply_prescribed(const Model& model, double lambda, std::vector<double>& u)
     u[model.prescribed_dofs[p]] = model.u0[p] + lambda * model.ubar[p];
 }
 
-Support rigid_support(const Model& m, const std::vector<char>& active) {
+Support rigid_support(const Model& m, const std::vector<char>& active, const std::vector<double>* u) {
   const int n = static_cast<int>(m.grains.size());
   std::vector<int> root(n);
   for (int k = 0; k < n; ++k) root[k] = k;
@@ -92,6 +92,22 @@ Support rigid_support(const Model& m, const std::vector<char>& active) {
   for (int d = 0; d < m.dofs(); ++d) {
     if (m.free_index[d] >= 0) has_free[s.cluster[d / 3]] = 1;
     else add(s.cluster[d / 3], row(d));
+  }
+  // Contacts with held clusters hold along their normals: n_x row(x) + n_y row(y) of the grain touched.
+  const auto contacts = u ? active_contacts(m, *u) : std::vector<Contact>{};
+  for (bool grew = true; grew;) {
+    grew = false;
+    for (const auto& c : contacts) {
+      const int a = s.cluster[c.i], b = s.cluster[c.j];
+      if (a == b || (rank[a] == 3) == (rank[b] == 3)) continue;
+      const int k = rank[a] == 3 ? c.j : c.i;  // the grain of the cluster not yet held
+      const double dx = m.grains[c.j].x + (*u)[3 * c.j] - m.grains[c.i].x - (*u)[3 * c.i];
+      const double dy = m.grains[c.j].y + (*u)[3 * c.j + 1] - m.grains[c.i].y - (*u)[3 * c.i + 1];
+      const double L = std::hypot(dx, dy), nx = dx / L, ny = dy / L;
+      const auto rx = row(3 * k), ry = row(3 * k + 1);
+      grew |= add(s.cluster[k], {nx * rx[0] + ny * ry[0], nx * rx[1] + ny * ry[1], nx * rx[2] + ny * ry[2]}) &&
+              rank[s.cluster[k]] == 3;
+    }
   }
   // The grain nearest each centroid (lowest id on ties) takes the missing modes, in x, y, rotation order.
   std::vector<int> nearest(n, -1);
@@ -232,6 +248,10 @@ Model build_model(const scene::Scene& scene) {
   // round-off (eps k r per pair) grows as sqrt(free) too, so the floor stays reachable at any size.
   m.force_scale = pair_force * std::sqrt(std::max<double>(m.free(), 1));
 
+  m.intact.assign(m.pairs.size(), 1);
+  m.contact = scene.contact.enabled;
+  m.contact_stiffness = scene.contact.stiffness.value_or(in.a);
+
   m.load.assign(N, 0.0);
   for (std::size_t l = 0; l < scene.loads.size(); ++l) {
     const auto& ld = scene.loads[l];
@@ -284,21 +304,43 @@ Assembler::Assembler(const Model& model) : model_(model) {
   std::vector<int> fill(colour_start_.begin(), colour_start_.end() - 1);
   for (int p = 0; p < np; ++p) order_[fill[colour[p]]++] = p;
 
+  // Contact candidates of the reference state are in the pattern from the start.
+  if (model.contact)
+    for (const auto& c : contact_candidates(model, std::vector<double>(3 * n, 0.0), pattern_reach))
+      held_.push_back(c);
+  build_pattern();
+  pair_energy_.resize(np);
+  force_.resize(3 * n);
+  kfp_ubar_.resize(3 * n);
+  ubar_full_.assign(3 * n, 0.0);
+  for (std::size_t q = 0; q < model.prescribed_dofs.size(); ++q) ubar_full_[model.prescribed_dofs[q]] = model.ubar[q];
+}
+
+void Assembler::build_pattern() {
+  const Model& model = model_;
+  const int n = static_cast<int>(model.grains.size());
+  const int np = static_cast<int>(model.pairs.size());
+  ++patterns_;
   // Pattern of K_ff, upper triangle: column of free unknown f holds the free unknowns of its own
-  // grain and of its neighbours with index <= f. Free indices follow grain order, so rows are sorted.
+  // grain and of its neighbours (by a pair or a held contact pair) with index <= f. Free indices follow
+  // grain order, so rows are sorted.
   std::vector<std::vector<int>> neighbours(n);
   for (int k = 0; k < n; ++k) neighbours[k].push_back(k);
-  for (const auto& pr : model.pairs) {
-    neighbours[pr.i].push_back(pr.j);
-    neighbours[pr.j].push_back(pr.i);
-  }
+  const auto link = [&](int i, int j) {
+    neighbours[i].push_back(j);
+    neighbours[j].push_back(i);
+  };
+  for (const auto& pr : model.pairs) link(pr.i, pr.j);
+  for (const auto& c : held_) link(c[0], c[1]);
   const int nf = model.free();
   matrix_.n = nf;
   matrix_.colptr.assign(nf + 1, 0);
+  matrix_.rowind.clear();
   for (int f = 0; f < nf; ++f) {
     const int dof = model.free_dofs[f];
     auto& nb = neighbours[dof / 3];
     std::sort(nb.begin(), nb.end());
+    nb.erase(std::unique(nb.begin(), nb.end()), nb.end());  // a failed pair may also be a held contact
     for (int h : nb)
       for (int d = 0; d < 3; ++d) {
         const int r = model.free_index[3 * h + d];
@@ -325,11 +367,6 @@ Assembler::Assembler(const Model& model) : model_(model) {
         slot_[p][upper_index(a, b)] = s;
       }
   }
-  pair_energy_.resize(np);
-  force_.resize(3 * n);
-  kfp_ubar_.resize(3 * n);
-  ubar_full_.assign(3 * n, 0.0);
-  for (std::size_t q = 0; q < model.prescribed_dofs.size(); ++q) ubar_full_[model.prescribed_dofs[q]] = model.ubar[q];
 }
 
 void Assembler::evaluate(const std::vector<double>& u, double lambda, bool want_matrix, Evaluation& out) {
@@ -340,6 +377,7 @@ void Assembler::evaluate(const std::vector<double>& u, double lambda, bool want_
     std::fill(kfp_ubar_.begin(), kfp_ubar_.end(), 0.0);
   }
   const bool moves = !m.prescribed_dofs.empty();
+  const bool finite = !m.contact || detect(u);
   for (int c = 0; c + 1 < static_cast<int>(colour_start_.size()); ++c) {
     const int begin = colour_start_[c], end = colour_start_[c + 1];
 #pragma omp parallel for schedule(static)
@@ -368,6 +406,9 @@ void Assembler::evaluate(const std::vector<double>& u, double lambda, bool want_
         }
     }
   }
+
+  add_contacts(u, want_matrix, out);
+  if (!finite) out.contact = NAN;  // centres not finite or coincident: the step is cut back
 
   // Sums in a fixed order: results do not depend on the number of threads.
   out.stretch = out.bend = out.slide = 0;

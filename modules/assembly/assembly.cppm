@@ -40,6 +40,10 @@ struct Model {
   std::vector<PairLimits> limits;    // per pair, after scatter; empty when nothing can fail
   bool stretch_both_signs = false;   // compression reaching the stretch threshold breaks too
   std::vector<double> load;          // per unknown: external load per unit lambda
+  // Contact (contact.cpp) acts between any two grains no intact pair joins: never bonded or failed.
+  std::vector<char> intact;          // per pair: not failed (the continuation clears it on failure)
+  bool contact = true;               // [contact] enabled
+  double contact_stiffness = 1;      // k of (k/2) overlap^2
   double length_scale = 1;           // mean radius: weighs rotations in norms
   double force_scale = 1;            // 1e-3 max(a, c, b/r^2) r sqrt(free): a force of a strain of
                                      // r/1000 on every free component; the convergence test's floor
@@ -58,14 +62,37 @@ void check_support(const Model& model, const std::filesystem::path& scene_file);
 // Everything one evaluation at (u, lambda) produces.
 struct Evaluation {
   double stretch = 0, bend = 0, slide = 0;  // energy parts
+  double contact = 0;              // contact energy
+  int contacts = 0;                // active contacts (overlap > 0)
   std::vector<double> residual;    // r_f = dE/du_f - lambda f_f
   std::vector<double> dr_dlambda;  // K_fp ubar - f_f (with the matrix only)
   std::vector<double> reactions;   // s_p = dE/du_p, per prescribed unknown
   double reaction = 0;             // R = sum_p s_p ubar_p
   double residual_norm = 0, reference_norm = 0;  // |r_f| and max(|s_p|, |lambda f|, force_scale)
-  double energy() const { return stretch + bend + slide; }
+  double energy() const { return stretch + bend + slide + contact; }
   double relative_residual() const { return residual_norm / reference_norm; }
 };
+
+// Two grains in contact: i < j, overlap r_i + r_j - |g_j - g_i| > 0.
+struct Contact {
+  int i = 0, j = 0;
+  double overlap = 0, energy = 0;
+};
+
+// Contact candidates are the grain pairs no intact pair joins with |d| <= (r_i + r_j)(1 + candidate_reach);
+// the pattern of K_ff holds those within pattern_reach when it grows, so that it grows rarely.
+inline constexpr double candidate_reach = 0.125, pattern_reach = 0.25;
+// A step along which two such grains come closer than this times r_i + r_j is cut back (a jump past).
+inline constexpr double closest_allowed = 0.8;
+
+// Grain pairs (i < j, sorted) no intact pair joins with |d| <= (r_i + r_j)(1 + reach) at u: a cell
+// grid on the current centres, O(n). Empty when the centres are not finite or two coincide.
+std::vector<std::array<int, 2>> contact_candidates(const Model& model, const std::vector<double>& u, double reach);
+// The active contacts at u (overlap > 0), sorted by (i, j).
+std::vector<Contact> active_contacts(const Model& model, const std::vector<double>& u);
+// The smallest |d| / (r_i + r_j) over grains no intact pair joins along the straight motion from
+// u0 to u1 (infinity when none come near): a grain that jumps past another shows here.
+double closest_approach(const Model& model, const std::vector<double>& u0, const std::vector<double>& u1);
 
 class Assembler {
  public:
@@ -78,6 +105,13 @@ class Assembler {
   int colours() const { return static_cast<int>(colour_start_.size()) - 1; }
   // Per-pair energies of the last evaluation (for colouring and output).
   const std::vector<energies::PairEnergy>& pair_energies() const { return pair_energy_; }
+  // Sparsity patterns of K_ff built so far: 1, plus one per growth for new contact candidates (a
+  // solver analyses again when this changes).
+  int patterns() const { return patterns_; }
+  // The contact pairs the pattern holds beyond the interactions (i, j flattened): a checkpoint keeps
+  // them so that a resumed run factorises the same pattern; hold_contacts restores them.
+  std::vector<int> pattern_contacts() const;
+  void hold_contacts(const std::vector<int>& flat);
 
  private:
   const Model& model_;
@@ -89,6 +123,13 @@ class Assembler {
   std::vector<double> force_;            // dE/du on all unknowns
   std::vector<double> ubar_full_;        // ubar on all unknowns (0 on free ones)
   std::vector<double> kfp_ubar_;         // K_fp ubar on all unknowns
+  // Contact (contact.cpp): candidates of the current evaluation and the pairs the pattern holds.
+  std::vector<std::array<int, 3>> candidates_;  // i, j, and the failed pair joining them or -1
+  std::vector<std::array<int, 2>> held_;        // contact pairs (not pairs) the pattern holds, sorted
+  int patterns_ = 0;
+  void build_pattern();                  // K_ff's pattern and the pairs' slots, from pairs + pattern_contacts_
+  bool detect(const std::vector<double>& u);  // candidates_ at u, growing the pattern; false if not finite
+  void add_contacts(const std::vector<double>& u, bool want_matrix, Evaluation& out);
 };
 
 // The kinematics of pair p at the unknowns u: the centre difference as (G_j - G_i) + (u_j - u_i),
@@ -101,12 +142,15 @@ void apply_prescribed(const Model& model, double lambda, std::vector<double>& u)
 
 // The clusters of the interaction graph (pairs with active[p]) and, for those whose rigid-body
 // motions the prescribed components do not all hold, the fewest free components that would: for
-// each missing mode, one component of the grain nearest the cluster's centroid.
+// each missing mode, one component of the grain nearest the cluster's centroid. With u, the active
+// contacts there hold too: a contact of a cluster with a held one holds its motion along the normal,
+// and a cluster so held in all three modes holds others in turn (rotations of single grains never are:
+// the contact is frictionless).
 struct Support {
   std::vector<int> cluster;  // per grain: its cluster (the smallest grain id in it)
   std::vector<int> pins;     // free unknowns to prescribe, ascending
 };
-Support rigid_support(const Model& model, const std::vector<char>& active);
+Support rigid_support(const Model& model, const std::vector<char>& active, const std::vector<double>* u = nullptr);
 
 // Sets the prescribed unknowns (ascending) with their ubar and u0; the free ones follow from them.
 void set_prescribed(Model& model, std::vector<int> dofs, std::vector<double> ubar, std::vector<double> u0);

@@ -63,6 +63,7 @@ std::string Summary::full() const {
   row("corrector iterations", fmt::format("{}", iterations));
   row("cut-backs", fmt::format("{}", cutbacks));
   row("factorisations / solves", fmt::format("{} / {}", factorizations, solves));
+  row("symbolic analyses", fmt::format("{}", analyses));
   row("ordering", ordering);
   row("factor non-zeros", fmt::format("{:.0f}", factor_nonzeros));
   s += "\nTime (seconds)\n";
@@ -113,6 +114,7 @@ void take_solver_stats(Summary& s, const linalg::SolverStats& st) {
   s.solve_seconds = st.solve_seconds;
   s.factorizations = st.factorizations;
   s.solves = st.solves;
+  s.analyses = st.analyses;
   s.factor_nonzeros = st.factor_nonzeros;
   s.ordering = st.ordering;
 }
@@ -148,6 +150,8 @@ struct Solved {
   bool singular = false;    // K_ff singular to working precision
   bool landed = false;      // lambda == lambda_end exactly
   double stretch = 0, bend = 0, slide = 0, reaction = 0, residual = 0;
+  double contact = 0;       // contact energy (issue 11)
+  int contacts = 0;         // active contacts (issue 11)
   double load_displacement = 0;  // f . u: what lambda f works through
   double mu = NAN;          // eigenvalue of K_ff nearest zero, when it was computed
   std::vector<double> mode; // its eigenvector (free components, unit 2-norm)
@@ -194,9 +198,11 @@ class Tracer {
     start_ = Clock::now();
     assembly::set_prescribed(m_, c.prescribed_dofs, c.ubar, c.u0);
     active_ = c.active;
+    m_.intact = c.active;  // contact: failed pairs are candidates (issue 11)
     for (std::size_t p = 0; p < active_.size(); ++p)
       if (!active_[p]) m_.constants[p] = {0, 0, 0};
     rebuild();
+    asm_->hold_contacts(c.contact_pattern);  // contact: the pattern the run had (issue 11)
     mode_ = c.mode;
     psi2_ = c.psi2;
     s0_ = c.s0;
@@ -241,6 +247,7 @@ class Tracer {
     c.psi2 = psi2_, c.s0 = s0_;
     c.steps = summary_.steps, c.iterations = summary_.iterations, c.cutbacks = summary_.cutbacks;
     c.pinned = summary_.pinned, c.critical = summary_.critical, c.broken = summary_.broken;
+    c.contact_pattern = asm_->pattern_contacts();  // contact (issue 11)
     checkpoint_(c);
   }
 
@@ -256,8 +263,10 @@ class Tracer {
       past_.solve_seconds += st.solve_seconds;
       past_.factorizations += st.factorizations;
       past_.solves += st.solves;
+      past_.analyses += st.analyses;
     }
     asm_ = std::make_unique<assembly::Assembler>(m_);
+    patterns_seen_ = asm_->patterns();
     solver_ = std::make_unique<linalg::SparseSolver>();
     weight_ = free_weights(m_);
     mode_.clear();
@@ -276,6 +285,10 @@ class Tracer {
     if (m_.free() == 0) {  // everything prescribed (an assembly failed to pieces): nothing to factorise
       negative_ = 0;
       return linalg::FactorStatus::positive_definite;
+    }
+    if (asm_->patterns() != patterns_seen_) {  // contact grew K_ff's pattern (issue 11)
+      solver_->new_pattern();
+      patterns_seen_ = asm_->patterns();
     }
     const auto s = solver_->factorize(asm_->matrix());
     negative_ = solver_->negative_eigenvalues();
@@ -424,6 +437,8 @@ class Tracer {
       x.lambda = l1;
       if (!correct(x, nullptr, out.iterations, out.history)) return false;
     }
+    // Contact (issue 11): a grain that would jump past another is a step too long.
+    if (m_.contact && assembly::closest_approach(m_, x0.u, x.u) < assembly::closest_allowed) return false;
     out.x = std::move(x);
     keep(out);
     if (!riks_ && !same_branch(s0, out)) return false;
@@ -458,8 +473,8 @@ class Tracer {
   // a finite energy that no small increment matches (the predictor is unbounded near the fold, so
   // the distance test of Riks cannot see it).
   bool same_branch(const Solved& a, const Solved& b) const {
-    const double Pa = a.stretch + a.bend + a.slide - a.x.lambda * a.load_displacement;
-    const double Pb = b.stretch + b.bend + b.slide - b.x.lambda * b.load_displacement;
+    const double Pa = a.stretch + a.bend + a.slide + a.contact - a.x.lambda * a.load_displacement;
+    const double Pb = b.stretch + b.bend + b.slide + b.contact - b.x.lambda * b.load_displacement;
     const double Ga = a.reaction - a.load_displacement, Gb = b.reaction - b.load_displacement;
     const double dl = b.x.lambda - a.x.lambda;
     const double mismatch = std::abs((Pb - Pa) - 0.5 * (Ga + Gb) * dl);
@@ -472,6 +487,7 @@ class Tracer {
     s.stretch = ev_.stretch;
     s.bend = ev_.bend;
     s.slide = ev_.slide;
+    s.contact = ev_.contact, s.contacts = ev_.contacts;  // issue 11
     s.reaction = ev_.reaction;
     s.residual = ev_.relative_residual();
   }
@@ -655,6 +671,7 @@ class Tracer {
       std::vector<energies::PairConstants> k;
       for (const auto& h : hits) {
         active_[h.pair] = 0;
+        m_.intact[h.pair] = 0;  // a contact candidate at once (issue 11)
         k.push_back(m_.constants[h.pair]);
       }
       Point x = cur.x;
@@ -668,7 +685,7 @@ class Tracer {
           m_.constants[hits[h].pair] = {(1 - next) * k[h].a, (1 - next) * k[h].b, (1 - next) * k[h].c};
         if (next == 1 && !pinned) {
           pinned = true;
-          const auto support = assembly::rigid_support(m_, active_);
+          const auto support = assembly::rigid_support(m_, active_, &x.u);  // contacts hold too (issue 11)
           if (!support.pins.empty()) {
             const auto old_free = m_.free_dofs;
             assembly::freeze(m_, support.pins, x.u);
@@ -872,6 +889,7 @@ class Tracer {
     s.stretch = sv.stretch;
     s.bend = sv.bend;
     s.slide = sv.slide;
+    s.contact = sv.contact, s.contacts = sv.contacts;  // issue 11
     s.reaction = sv.reaction;
     s.load_displacement = sv.load_displacement;
     s.iterations = sv.iterations;
@@ -914,6 +932,7 @@ class Tracer {
     st.solve_seconds += past_.solve_seconds;
     st.factorizations += past_.factorizations;
     st.solves += past_.solves;
+    st.analyses += past_.analyses;
     take_solver_stats(summary_, st);
     measure_band();
     summary_.total_seconds = std::chrono::duration<double>(Clock::now() - start_).count();
@@ -935,6 +954,7 @@ class Tracer {
   double psi2_ = 1, s0_ = 1, arc_ = 0;
   Tangent tangent_;
   int negative_ = 0, step_ = 0;
+  int patterns_seen_ = 0;  // the Assembler's pattern count the solver analysed (issue 11)
   Clock::time_point start_;
   Summary summary_;
 };

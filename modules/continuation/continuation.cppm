@@ -21,6 +21,8 @@ struct Step {
   int step = 0;
   double lambda = 0;
   double stretch = 0, bend = 0, slide = 0;  // energy parts
+  double contact = 0;                       // contact energy (issue 11)
+  int contacts = 0;                         // active contacts (issue 11)
   double reaction = 0;                      // R = sum_p s_p ubar_p
   double load_displacement = 0;             // f . u: the displacement lambda f works through
   int iterations = 0;                       // corrector iterations (linear solves) of this step
@@ -33,7 +35,7 @@ struct Step {
   std::vector<int> broken;                  // pairs that failed into this state (event = failure)
   std::vector<std::string> criteria;        // for each: "stretch", "slide", "bend" or "energy"
   std::vector<double> u;                    // all 3n unknowns: (ux, uy, rotation) per grain
-  double energy() const { return stretch + bend + slide; }
+  double energy() const { return stretch + bend + slide + contact; }
 };
 
 enum class Termination {
@@ -80,6 +82,7 @@ struct Summary {
   double assemble_seconds = 0, factorize_seconds = 0, solve_seconds = 0, analyze_seconds = 0,
          total_seconds = 0;
   int factorizations = 0, solves = 0;
+  int analyses = 0;           // symbolic analyses: 1 per solver, plus one per growth of the pattern by contact
   double factor_nonzeros = 0;
   std::string ordering;
   bool ok() const { return termination == Termination::reached_end; }
@@ -110,6 +113,7 @@ struct Checkpoint {
   int steps = 0, iterations = 0, cutbacks = 0, pinned = 0;
   std::vector<CriticalPoint> critical;
   std::vector<Break> broken;
+  std::vector<int> contact_pattern;  // contact pairs K_ff's pattern holds (Assembler::pattern_contacts)
 };
 using CheckpointSink = std::function<void(const Checkpoint&)>;
 

@@ -131,6 +131,7 @@ class Relaxer {
   // The converged state at (u, lambda) as a Step, with the inertia of K_ff from one factorisation.
   bool record(std::vector<double>& u, double lambda, int iterations, std::vector<double> history) {
     evaluate(u, lambda, true);
+    if (as_.patterns() != patterns_seen_) solver_.new_pattern(), patterns_seen_ = as_.patterns();  // contact (issue 11)
     singular_ = m_.free() > 0 && solver_.factorize(as_.matrix()) == linalg::FactorStatus::singular;
     Step s;
     s.step = step_;
@@ -138,6 +139,7 @@ class Relaxer {
     s.stretch = ev_.stretch;
     s.bend = ev_.bend;
     s.slide = ev_.slide;
+    s.contact = ev_.contact, s.contacts = ev_.contacts;  // issue 11
     s.reaction = ev_.reaction;
     s.load_displacement = load_displacement(m_, u);
     s.iterations = iterations;
@@ -170,6 +172,7 @@ class Relaxer {
   double dt0_ = 1;
   bool singular_ = false;     // K_ff of the last recorded state
   int step_ = 0;
+  int patterns_seen_ = 1;     // the Assembler's pattern count the solver analysed (issue 11)
   Clock::time_point start_;
   Summary summary_;
 };

@@ -5,6 +5,7 @@ module;
 #include <array>
 #include <cmath>
 export module lagrain.energies;
+export import :contact;  // the contact law of grains no intact pair joins
 
 export namespace lagrain::energies {
 

@@ -64,6 +64,8 @@ class SparseSolver {
 
   // Factorises A (the pattern must stay the one of the first call). Never throws on numerics.
   FactorStatus factorize(const SymmetricMatrix& A);
+  // Forgets the symbolic analysis: the next factorize analyses A's new pattern (contact grew it).
+  void new_pattern();
   // Number of negative eigenvalues of the last factorised matrix; when it is singular, of those
   // clearly negative (the zero ones are not counted).
   int negative_eigenvalues() const { return negative_; }
@@ -161,6 +163,13 @@ FactorStatus SparseSolver::factorize_eigen(const SymmetricMatrix& A) {
   active_ = nullptr;
   if (zero) return FactorStatus::singular;
   return negative == 0 ? FactorStatus::positive_definite : FactorStatus::indefinite;
+}
+
+void SparseSolver::new_pattern() {
+  cholmod_free_factor(&cholesky_, &common_);
+  cholmod_free_factor(&ldlt_, &common_);
+  active_ = nullptr;
+  if (eigen_) eigen_->analysed = false;
 }
 
 SparseSolver::~SparseSolver() {

@@ -78,7 +78,7 @@ RunWriter::RunWriter(const fs::path& dir, const assembly::Model& model, const st
   write_atomic(dir / "scene.toml", scene_text);
 
   path_csv_ = "step,lambda,energy,stretch,bend,slide,reaction,iterations,residual,negative_eigenvalues,event,"
-              "load_displacement\n";
+              "load_displacement,contacts,contact\n";
   write_atomic(dir / "path.csv", path_csv_);
   broken_csv_ = "pair,step,lambda,criterion\n";
   write_atomic(dir / "model" / "broken.csv", broken_csv_);
@@ -91,10 +91,10 @@ void RunWriter::add(const continuation::Step& s) {
     fmt::format_to(std::back_inserter(st), "{},{:.17g},{:.17g},{:.17g}\n", k, model_.grains[k].x + s.u[3 * k],
                    model_.grains[k].y + s.u[3 * k + 1], s.u[3 * k + 2]);
   write_atomic(dir_ / "states" / (step_name(s.step) + ".csv"), st);
-  path_csv_ += fmt::format("{},{},{},{},{},{},{},{},{},{},{},{}\n", s.step, number(s.lambda), number(s.energy()),
+  path_csv_ += fmt::format("{},{},{},{},{},{},{},{},{},{},{},{},{},{}\n", s.step, number(s.lambda), number(s.energy()),
                            number(s.stretch), number(s.bend), number(s.slide), number(s.reaction), s.iterations,
                            number(s.residual), s.negative_eigenvalues, continuation::event_name(s.event),
-                           number(s.load_displacement));
+                           number(s.load_displacement), s.contacts, number(s.contact));
   write_atomic(dir_ / "path.csv", path_csv_);
   if (!s.broken.empty()) {
     for (std::size_t k = 0; k < s.broken.size(); ++k)
@@ -163,7 +163,7 @@ struct In {
     at += n;
   }
 };
-constexpr std::uint64_t checkpoint_magic = 0x31504b43474c;  // "LGCKP1"
+constexpr std::uint64_t checkpoint_magic = 0x32504b43474c;  // "LGCKP2" (2: the contact pattern)
 
 template <class IO, class C>
 void fields(IO& io, C& c) {  // one list of fields for both directions
@@ -181,6 +181,7 @@ void fields(IO& io, C& c) {  // one list of fields for both directions
   io.put_or_get(n);
   c.broken.resize(n);
   for (auto& b : c.broken) io.put_or_get(b.pair), io.put_or_get(b.step), io.put_or_get(b.lambda), io.put_or_get(b.criterion);
+  io.put_or_get(c.contact_pattern);
 }
 struct Writer : Out {
   template <class T> void put_or_get(const T& v) { put(v); }

@@ -350,6 +350,14 @@ FailureOptions read_failure(const Table& t) {
   return f;
 }
 
+ContactOptions read_contact(const Table& t) {
+  t.allow({"enabled", "stiffness"});
+  ContactOptions c;
+  t.read("enabled", c.enabled);
+  if (auto v = t.get("stiffness")) c.stiffness = v->number(above(0));
+  return c;
+}
+
 std::array<double, 4> read_box(const Value& v) {
   const auto items = v.elements();
   if (items.size() != 4) v.fail(fmt::format("expected 4 numbers [xmin, ymin, xmax, ymax], got {}", items.size()));
@@ -440,13 +448,14 @@ Scene parse_scene(const std::string& text, const fs::path& file) {
     fail_at(name, e.source().begin.line, fmt::format("TOML syntax error: {}", e.description()));
   }
   const Table top(root, "", name);
-  top.allow({"title", "grains", "interactions", "failure", "constraint", "load", "path", "render"});
+  top.allow({"title", "grains", "interactions", "failure", "contact", "constraint", "load", "path", "render"});
   Scene scene;
   scene.file = file;
   top.read("title", scene.title);
   if (auto t = top.table("grains")) scene.grains = read_grains(*t, file);
   if (auto t = top.table("interactions")) scene.interactions = read_interactions(*t);
   if (auto t = top.table("failure")) scene.failure = read_failure(*t);
+  if (auto t = top.table("contact")) scene.contact = read_contact(*t);
   for (const Table& t : top.tables("constraint")) scene.constraints.push_back(read_constraint(t));
   for (const Table& t : top.tables("load")) scene.loads.push_back(read_load(t));
   if (auto t = top.table("path")) {

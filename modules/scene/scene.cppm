@@ -61,6 +61,12 @@ struct FailureOptions {
   bool any() const { return stretch || slide || bend || energy; }
 };
 
+// [contact]: frictionless unilateral contact between grains no intact interaction joins.
+struct ContactOptions {
+  bool enabled = true;              // on by default: no scene gets interpenetrating grains
+  std::optional<double> stiffness;  // k of (k/2) overlap^2; unset: [interactions] a
+};
+
 enum class SelectKind { bottom, top, left, right, all, ids, box };
 
 struct Selection {
@@ -115,6 +121,7 @@ struct Scene {
   GrainsOptions grains;
   InteractionOptions interactions;
   FailureOptions failure;
+  ContactOptions contact;
   std::vector<Constraint> constraints;
   std::vector<Load> loads;
   PathOptions path;

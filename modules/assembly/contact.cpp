@@ -1,0 +1,161 @@
+// Contact of grains no intact pair joins: candidates from a cell grid on the current centres
+// (geometry::find_pairs, O(n)) at every evaluation, the pattern of K_ff grown when a candidate falls
+// outside it, and the contact law scattered into the residual, K_ff and K_fp ubar.
+module;
+#include <algorithm>
+#include <array>
+#include <cmath>
+#include <vector>
+module lagrain.assembly;
+
+namespace lagrain::assembly {
+
+namespace {
+
+// Grain pairs with |c_j - c_i| <= (r_i + r_j + 2 grow)(1 + reach) at the centres c = G + u (i, j and the
+// index of the pair joining them or -1), without the intact pairs. False when a centre is not finite
+// or two coincide.
+bool near_pairs(const Model& m, const std::vector<double>& u, double grow, double reach,
+                std::vector<std::array<int, 3>>& out) {
+  out.clear();
+  std::vector<geometry::Grain> at(m.grains.size());
+  for (std::size_t k = 0; k < at.size(); ++k) {
+    at[k] = {m.grains[k].x + u[3 * k], m.grains[k].y + u[3 * k + 1], m.grains[k].radius + grow};
+    if (!std::isfinite(at[k].x) || !std::isfinite(at[k].y)) return false;
+  }
+  std::vector<geometry::Pair> found;
+  try {
+    found = geometry::find_pairs(at, reach);
+  } catch (const scene::SceneError&) {  // coincident centres
+    return false;
+  }
+  // Both lists are sorted by (i, j): one merge finds the pairs among them.
+  std::size_t p = 0;
+  for (const auto& c : found) {
+    while (p < m.pairs.size() && (m.pairs[p].i < c.i || (m.pairs[p].i == c.i && m.pairs[p].j < c.j))) ++p;
+    const bool paired = p < m.pairs.size() && m.pairs[p].i == c.i && m.pairs[p].j == c.j;
+    if (paired && (m.intact.empty() || m.intact[p])) continue;
+    out.push_back({c.i, c.j, paired ? static_cast<int>(p) : -1});
+  }
+  return true;
+}
+
+// The centre difference g_j - g_i as (G_j - G_i) + (u_j - u_i), as for pairs (round-off).
+std::array<double, 2> difference(const Model& m, int i, int j, const std::vector<double>& u) {
+  return {(m.grains[j].x - m.grains[i].x) + (u[3 * j] - u[3 * i]),
+          (m.grains[j].y - m.grains[i].y) + (u[3 * j + 1] - u[3 * i + 1])};
+}
+
+}  // namespace
+
+std::vector<std::array<int, 2>> contact_candidates(const Model& m, const std::vector<double>& u, double reach) {
+  std::vector<std::array<int, 3>> near;
+  std::vector<std::array<int, 2>> out;
+  if (near_pairs(m, u, 0, reach, near))
+    for (const auto& c : near) out.push_back({c[0], c[1]});
+  return out;
+}
+
+std::vector<Contact> active_contacts(const Model& m, const std::vector<double>& u) {
+  std::vector<Contact> out;
+  if (!m.contact) return out;
+  for (const auto& [i, j] : contact_candidates(m, u, 0)) {
+    const auto d = difference(m, i, j, u);
+    const auto e = energies::contact(m.grains[i].radius, m.grains[j].radius, m.contact_stiffness, d[0], d[1], nullptr, nullptr);
+    if (e.active()) out.push_back({i, j, e.overlap, e.energy});
+  }
+  return out;
+}
+
+double closest_approach(const Model& m, const std::vector<double>& u0, const std::vector<double>& u1) {
+  // Each centre stays within D/2 of its midpoint position, so pairs that come within r_i + r_j
+  // are within r_i + r_j + D there.
+  double D = 0;
+  std::vector<double> mid(u0.size());
+  for (std::size_t k = 0; k < m.grains.size(); ++k) {
+    D = std::max(D, std::hypot(u1[3 * k] - u0[3 * k], u1[3 * k + 1] - u0[3 * k + 1]));
+    mid[3 * k] = 0.5 * (u0[3 * k] + u1[3 * k]), mid[3 * k + 1] = 0.5 * (u0[3 * k + 1] + u1[3 * k + 1]);
+  }
+  std::vector<std::array<int, 3>> near;
+  if (!std::isfinite(D) || !near_pairs(m, mid, 0.5 * D, 0, near)) return 0;
+  double closest = INFINITY;
+  for (const auto& c : near) {
+    const auto a = difference(m, c[0], c[1], u0), b = difference(m, c[0], c[1], u1);
+    const double ex = b[0] - a[0], ey = b[1] - a[1], ee = ex * ex + ey * ey;
+    const double t = ee > 0 ? std::clamp(-(a[0] * ex + a[1] * ey) / ee, 0.0, 1.0) : 0.0;
+    closest = std::min(closest, std::hypot(a[0] + t * ex, a[1] + t * ey) /
+                                    (m.grains[c[0]].radius + m.grains[c[1]].radius));
+  }
+  return closest;
+}
+
+std::vector<int> Assembler::pattern_contacts() const {
+  std::vector<int> flat;
+  for (const auto& c : held_) flat.insert(flat.end(), {c[0], c[1]});
+  return flat;
+}
+
+void Assembler::hold_contacts(const std::vector<int>& flat) {
+  std::vector<std::array<int, 2>> add;
+  for (std::size_t k = 0; k + 1 < flat.size(); k += 2) add.push_back({flat[k], flat[k + 1]});
+  std::sort(add.begin(), add.end());
+  std::vector<std::array<int, 2>> merged;
+  std::set_union(held_.begin(), held_.end(), add.begin(), add.end(), std::back_inserter(merged));
+  if (merged.size() == held_.size()) return;
+  held_ = std::move(merged);
+  build_pattern();
+}
+
+bool Assembler::detect(const std::vector<double>& u) {
+  if (!near_pairs(model_, u, 0, candidate_reach, candidates_)) {
+    candidates_.clear();
+    return false;
+  }
+  const auto outside = [&](const std::array<int, 3>& c) {
+    return c[2] < 0 && !std::binary_search(held_.begin(), held_.end(), std::array<int, 2>{c[0], c[1]});
+  };
+  if (std::none_of(candidates_.begin(), candidates_.end(), outside)) return true;
+  // A candidate the pattern does not hold: grow it by every pair within the wider reach, once.
+  std::vector<std::array<int, 3>> wider;
+  near_pairs(model_, u, 0, pattern_reach, wider);
+  std::vector<int> flat;
+  for (const auto& c : wider)
+    if (c[2] < 0) flat.insert(flat.end(), {c[0], c[1]});
+  hold_contacts(flat);
+  return true;
+}
+
+void Assembler::add_contacts(const std::vector<double>& u, bool want_matrix, Evaluation& out) {
+  const Model& m = model_;
+  out.contact = 0;
+  out.contacts = 0;
+  energies::Vec4 g;
+  energies::Mat4 H;
+  for (const auto& c : candidates_) {  // serial, in (i, j) order: few, and the sum order is fixed
+    const int i = c[0], j = c[1];
+    const auto d = difference(m, i, j, u);
+    const auto e = energies::contact(m.grains[i].radius, m.grains[j].radius, m.contact_stiffness, d[0], d[1], &g,
+                                     want_matrix ? &H : nullptr);
+    if (!e.active()) continue;
+    out.contact += e.energy;
+    ++out.contacts;
+    const int dof[4] = {3 * i, 3 * i + 1, 3 * j, 3 * j + 1};
+    for (int a = 0; a < 4; ++a) force_[dof[a]] += g[a];
+    if (!want_matrix) continue;
+    for (int a = 0; a < 4; ++a) {
+      double sum = 0;
+      for (int b = 0; b < 4; ++b) {
+        sum += H[a * 4 + b] * ubar_full_[dof[b]];
+        const int fa = m.free_index[dof[a]], fb = m.free_index[dof[b]];
+        if (b < a || fa < 0 || fb < 0) continue;
+        const int row = std::min(fa, fb), col = std::max(fa, fb);
+        const auto first = matrix_.rowind.begin() + matrix_.colptr[col];
+        const auto last = matrix_.rowind.begin() + matrix_.colptr[col + 1];
+        matrix_.values[std::lower_bound(first, last, row) - matrix_.rowind.begin()] += H[a * 4 + b];
+      }
+      kfp_ubar_[dof[a]] += sum;
+    }
+  }
+}
+
+}  // namespace lagrain::assembly
