@@ -92,13 +92,16 @@ inline Traced trace_all(const assembly::Model& m, const scene::PathOptions& o) {
 
 struct Check {
   double relative_residual = 0;            // |r_f| / max(|s_p|, |lambda f|, tiny), recomputed
-  double energy = 0, stretch = 0, bend = 0, slide = 0, reaction = 0;
+  double energy = 0, stretch = 0, bend = 0, slide = 0, contact = 0, reaction = 0;
+  int contacts = 0;                        // active contacts (overlap > 0)
   double max_force = 0;                    // largest |dE/du| over all unknowns, free or not
 };
 
 // Re-evaluates a state (all 3n unknowns) from the pair law alone: forces summed pair by pair,
 // loads subtracted, the residual on free components, reactions on prescribed ones.
-// Pairs with active[p] == 0 (failed) are left out; an empty mask means all.
+// Pairs with active[p] == 0 (failed) are left out; an empty mask means all. With model.contact, every
+// two grains no active pair joins push apart by k (r_i + r_j - |d|) along d where they overlap
+// (all pairs of grains tried: independent of the assembler's cell grid).
 inline Check check_state(const assembly::Model& m, const std::vector<double>& u, double lambda,
                          const std::vector<char>& active = {}) {
   std::vector<double> force(m.dofs(), 0.0);
@@ -117,7 +120,25 @@ inline Check check_state(const assembly::Model& m, const std::vector<double>& u,
       force[3 * pr.j + a] += g[3 + a];
     }
   }
-  c.energy = c.stretch + c.bend + c.slide;
+  if (m.contact) {
+    std::vector<std::vector<int>> joined(m.grains.size());
+    for (std::size_t p = 0; p < m.pairs.size(); ++p)
+      if (active.empty() || active[p]) joined[m.pairs[p].i].push_back(m.pairs[p].j);
+    for (std::size_t i = 0; i < m.grains.size(); ++i)
+      for (std::size_t j = i + 1; j < m.grains.size(); ++j) {
+        if (std::find(joined[i].begin(), joined[i].end(), static_cast<int>(j)) != joined[i].end()) continue;
+        const double dx = (m.grains[j].x - m.grains[i].x) + (u[3 * j] - u[3 * i]);
+        const double dy = (m.grains[j].y - m.grains[i].y) + (u[3 * j + 1] - u[3 * i + 1]);
+        const double L = std::hypot(dx, dy), overlap = m.grains[i].radius + m.grains[j].radius - L;
+        if (!(overlap > 0)) continue;
+        ++c.contacts;
+        c.contact += 0.5 * m.contact_stiffness * overlap * overlap;
+        const double f = m.contact_stiffness * overlap / L;  // on j along +d, on i along -d
+        force[3 * i] -= f * dx, force[3 * i + 1] -= f * dy;
+        force[3 * j] += f * dx, force[3 * j + 1] += f * dy;
+      }
+  }
+  c.energy = c.stretch + c.bend + c.slide + c.contact;
   double rr = 0, ss = 0, ff = 0;
   for (int d = 0; d < m.dofs(); ++d) {
     c.max_force = std::max(c.max_force, std::abs(force[d]));

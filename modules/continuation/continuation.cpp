@@ -441,7 +441,8 @@ class Tracer {
     if (m_.contact && assembly::closest_approach(m_, x0.u, x.u) < assembly::closest_allowed) return false;
     out.x = std::move(x);
     keep(out);
-    if (!riks_ && !same_branch(s0, out)) return false;
+    // A change of the contact set is a kink of the path, where the trapezoid does not hold (issue 11).
+    if (!riks_ && s0.contacts == out.contacts && !same_branch(s0, out)) return false;
     if (factorize() == linalg::FactorStatus::singular) {
       out.negative = negative_;
       out.singular = true;
