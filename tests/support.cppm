@@ -133,9 +133,9 @@ inline Check check_state(const assembly::Model& m, const std::vector<double>& u,
         if (!(overlap > 0)) continue;
         ++c.contacts;
         c.contact += 0.5 * m.contact_stiffness * overlap * overlap;
-        const double f = m.contact_stiffness * overlap / L;  // on j along +d, on i along -d
-        force[3 * i] -= f * dx, force[3 * i + 1] -= f * dy;
-        force[3 * j] += f * dx, force[3 * j + 1] += f * dy;
+        const double f = m.contact_stiffness * overlap / L;  // dE/du: the overlap grows as i moves along +d
+        force[3 * i] += f * dx, force[3 * i + 1] += f * dy;
+        force[3 * j] -= f * dx, force[3 * j + 1] -= f * dy;
       }
   }
   c.energy = c.stretch + c.bend + c.slide + c.contact;

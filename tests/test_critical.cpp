@@ -341,6 +341,7 @@ TEST_CASE("SeveralTurnsRollAChainIntoARingThreeTimesAround") {
   auto sc = testing::lattice(n, 1);
   sc.constraints.push_back(testing::constrain(SelectKind::ids, {0}, 0.0, 0.0, 0.0));
   sc.constraints.push_back(testing::constrain(SelectKind::ids, {n - 1}, std::nullopt, std::nullopt, 2 * M_PI * turns));
+  sc.contact.enabled = false;  // three turns pass the chain through itself: the pair law alone
   const auto m = assembly::build_model(sc);
   scene::PathOptions o;
   o.step = 0.05;
@@ -358,6 +359,7 @@ TEST_CASE("AFarTooLargeStepIsCutBackAndTheRunStillArrives") {
   auto sc = testing::lattice(n, 1);
   sc.constraints.push_back(testing::constrain(SelectKind::ids, {0}, 0.0, 0.0, 0.0));
   sc.constraints.push_back(testing::constrain(SelectKind::ids, {n - 1}, std::nullopt, std::nullopt, 2 * M_PI));
+  sc.contact.enabled = false;  // the closed ring puts the last grain onto the first: the pair law alone
   const auto m = assembly::build_model(sc);
   scene::PathOptions o;
   o.step = 25.0;  // the whole path is 1 in lambda: the first predictor turns the end 50 pi

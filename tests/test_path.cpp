@@ -25,6 +25,7 @@ scene::Scene bent_chain(int n, double turn) {
   auto sc = testing::lattice(n, 1);
   sc.constraints.push_back(testing::constrain(SelectKind::ids, {0}, 0.0, 0.0, 0.0));
   sc.constraints.push_back(testing::constrain(SelectKind::ids, {n - 1}, std::nullopt, std::nullopt, turn));
+  sc.contact.enabled = false;  // the closed ring puts the last grain onto the first: the pair law alone
   return sc;
 }
 

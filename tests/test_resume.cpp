@@ -53,6 +53,7 @@ ux = 2.0
 uy = 0.0
 rotation = 0.0
 [path]
+lambda_end = 0.6   # beyond, the grains of the band jam against the top's fixed height (overlaps near 0.2 (r_i + r_j))
 step = 0.004
 max_step = 1
 max_steps = 2000
@@ -114,7 +115,7 @@ void require_whole(const fs::path& out) {
   std::ifstream path(out / "path.csv");
   std::string row;
   std::getline(path, row);
-  while (std::getline(path, row)) REQUIRE(std::count(row.begin(), row.end(), ',') == 11);
+  while (std::getline(path, row)) REQUIRE(std::count(row.begin(), row.end(), ',') == 13);
 }
 
 void require_same_run(const fs::path& a, const fs::path& b) {

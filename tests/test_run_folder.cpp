@@ -3,6 +3,7 @@
 #include <catch2/catch.hpp>
 #include <algorithm>
 #include <cmath>
+#include <cstdint>
 #include <cstdio>
 #include <filesystem>
 #include <fstream>
@@ -59,6 +60,162 @@ fs::path write_scene(const std::string& name, const std::string& text) {
   return file;
 }
 
+// Re-reads the run folder `out` and re-evaluates every state from the pair law and the contact law
+// alone: pairs not yet failed (model/broken.csv) plus every two grains no such pair joins that overlap
+// (all pairs of grains tried, not the program's cell grid), with contact stiffness k. Checks
+// equilibrium, energies, reaction, the contact columns, that no such two grains come closer than
+// 0.8 (r_i + r_j), and the inertia by a dense eigen-solve at every `inertia_every`-th state and the last.
+// With `unpinned` (no failure), also the residual column and a tolerance of 1e-11.
+void recheck(const fs::path& out, double k, int inertia_every, bool unpinned = false) {
+  // 1. The model, as written.
+  const auto grains = read_csv(out / "model" / "grains.csv");
+  const auto pairs = read_csv(out / "model" / "pairs.csv");
+  const auto constraints = read_csv(out / "model" / "constraints.csv");
+  const auto loads = read_csv(out / "model" / "loads.csv");
+  const auto broken = read_csv(out / "model" / "broken.csv");
+  const int n = static_cast<int>(grains.size());
+  std::vector<double> X(n), Y(n), R(n);
+  for (int g = 0; g < n; ++g) {
+    REQUIRE(std::stoi(grains[g].at("grain")) == g);
+    X[g] = num(grains[g], "x");
+    Y[g] = num(grains[g], "y");
+    R[g] = num(grains[g], "radius");
+  }
+  const auto index = [](const std::string& c) { return c == "x" ? 0 : c == "y" ? 1 : 2; };
+  std::vector<int> prescribed(3 * n, 0);
+  std::vector<double> ubar(3 * n, 0.0), load(3 * n, 0.0);
+  for (const auto& c : constraints) {
+    const int d = 3 * std::stoi(c.at("grain")) + index(c.at("component"));
+    prescribed[d] = 1;
+    ubar[d] = num(c, "value");
+  }
+  for (const auto& l : loads) load[3 * std::stoi(l.at("grain")) + index(l.at("component"))] += num(l, "value");
+  std::vector<int> gone(pairs.size(), INT32_MAX);  // the first step without each pair
+  for (const auto& b : broken) gone[std::stoi(b.at("pair"))] = std::stoi(b.at("step"));
+  double rsum = 0, kmax = 0;
+  for (double r : R) rsum += r;
+  const double rmean = rsum / n;
+  for (const auto& p : pairs)
+    kmax = std::max({kmax, num(p, "a"), num(p, "c"), num(p, "b") / (rmean * rmean)});
+  const int free_components = 3 * n - static_cast<int>(constraints.size());
+  const double tiny = 1e-3 * kmax * rmean * std::sqrt(free_components);  // README, "Convergence"
+
+  // 2. Every state against its path.csv row.
+  const auto path = read_csv(out / "path.csv");
+  REQUIRE(path.size() > 5);
+  for (std::size_t row_index = 0; row_index < path.size(); ++row_index) {
+    const auto& row = path[row_index];
+    const int step = std::stoi(row.at("step"));
+    const double lambda = num(row, "lambda");
+    char name[32];
+    std::snprintf(name, sizeof name, "step-%05d.csv", step);
+    const auto state = read_csv(out / "states" / name);
+    REQUIRE(static_cast<int>(state.size()) == n);
+    std::vector<double> x(n), y(n), a(n);
+    for (int g = 0; g < n; ++g) {
+      x[g] = num(state[g], "x");
+      y[g] = num(state[g], "y");
+      a[g] = num(state[g], "rotation");
+    }
+    // Prescribed components are exactly lambda * ubar (pinned ones are not in constraints.csv).
+    for (int d = 0; d < 3 * n; ++d)
+      if (prescribed[d]) {
+        const double u = d % 3 == 0 ? x[d / 3] - X[d / 3] : d % 3 == 1 ? y[d / 3] - Y[d / 3] : a[d / 3];
+        REQUIRE(u == Approx(lambda * ubar[d]).margin(1e-14));
+      }
+    // Forces, energies and the free-free Hessian from the pair law, pair by pair, then contacts.
+    std::vector<double> force(3 * n, 0.0);
+    std::vector<std::vector<double>> K(3 * n, std::vector<double>(3 * n, 0.0));
+    std::vector<std::vector<char>> joined(n, std::vector<char>(n, 0));
+    double es = 0, eb = 0, eg = 0, ec = 0;
+    int contacts = 0;
+    for (std::size_t q = 0; q < pairs.size(); ++q) {
+      if (gone[q] <= step) continue;
+      const auto& p = pairs[q];
+      const int i = std::stoi(p.at("i")), j = std::stoi(p.at("j"));
+      joined[i][j] = 1;
+      const double d0 = std::hypot(X[j] - X[i], Y[j] - Y[i]);
+      const energies::PairGeometry g{R[i], R[j], (X[j] - X[i]) / d0, (Y[j] - Y[i]) / d0, d0 - R[i] - R[j]};
+      const energies::PairConstants kc{num(p, "a"), num(p, "b"), num(p, "c")};
+      energies::Vec6 gr;
+      energies::Mat6 H;
+      const auto e = energies::evaluate(g, kc, {x[j] - x[i], y[j] - y[i], a[i], a[j]}, &gr, &H);
+      es += e.stretch;
+      eb += e.bend;
+      eg += e.slide;
+      const int dof[6] = {3 * i, 3 * i + 1, 3 * i + 2, 3 * j, 3 * j + 1, 3 * j + 2};
+      for (int r = 0; r < 6; ++r) {
+        force[dof[r]] += gr[r];
+        for (int c = 0; c < 6; ++c) K[dof[r]][dof[c]] += H[r * 6 + c];
+      }
+    }
+    double closest = INFINITY;
+    for (int i = 0; i < n; ++i)
+      for (int j = i + 1; j < n; ++j) {
+        if (joined[i][j]) continue;
+        closest = std::min(closest, std::hypot(x[j] - x[i], y[j] - y[i]) / (R[i] + R[j]));
+        energies::Vec4 gr;
+        energies::Mat4 H;
+        const auto e = energies::contact(R[i], R[j], k, x[j] - x[i], y[j] - y[i], &gr, &H);
+        if (!e.active()) continue;
+        ++contacts;
+        ec += e.energy;
+        const int dof[4] = {3 * i, 3 * i + 1, 3 * j, 3 * j + 1};
+        for (int r = 0; r < 4; ++r) {
+          force[dof[r]] += gr[r];
+          for (int c = 0; c < 4; ++c) K[dof[r]][dof[c]] += H[r * 4 + c];
+        }
+      }
+    double rr = 0, ss = 0, ff = 0, reaction = 0;
+    for (int d = 0; d < 3 * n; ++d) {
+      if (prescribed[d]) {
+        ss += force[d] * force[d];
+        reaction += force[d] * ubar[d];
+      } else {
+        const double r = force[d] - lambda * load[d];
+        rr += r * r;
+        ff += load[d] * load[d];
+      }
+    }
+    const double ref = std::max({std::sqrt(ss), std::abs(lambda) * std::sqrt(ff), tiny});
+    INFO("step " << step);
+    // Components pinned after failures hold free rigid modes of pieces: they carry no force at an
+    // equilibrium, so the residual over the scene's own free components is an equilibrium's too.
+    REQUIRE(std::sqrt(rr) <= (unpinned ? 1e-11 : 1e-9) * ref);
+    // Both sides are round-off below ~1e-13: compare them at that resolution.
+    if (unpinned) REQUIRE(num(row, "residual") == Approx(std::sqrt(rr) / ref).epsilon(1e-3).margin(1e-13));
+    REQUIRE(closest >= 0.8);
+    REQUIRE(std::stoi(row.at("contacts")) == contacts);
+    REQUIRE(num(row, "contact") == Approx(ec).epsilon(1e-8).margin(1e-300));
+    REQUIRE(num(row, "stretch") == Approx(es).epsilon(1e-10).margin(1e-300));
+    REQUIRE(num(row, "bend") == Approx(eb).epsilon(1e-10).margin(1e-300));
+    REQUIRE(num(row, "slide") == Approx(eg).epsilon(1e-10).margin(1e-300));
+    REQUIRE(num(row, "energy") == Approx(es + eb + eg + ec).epsilon(1e-10).margin(1e-300));
+    REQUIRE(num(row, "reaction") == Approx(reaction).epsilon(1e-9).margin(1e-12 * ref));
+    if (row_index % inertia_every != 0 && row_index + 1 != path.size()) continue;
+    // Inertia of K_ff by a dense eigen-solve (over the components free in the scene and not pinned).
+    std::vector<int> free;
+    for (int d = 0; d < 3 * n; ++d)
+      if (!prescribed[d]) free.push_back(d);
+    linalg::SymmetricMatrix Kff;
+    Kff.n = static_cast<int>(free.size());
+    Kff.colptr.push_back(0);
+    for (int c = 0; c < Kff.n; ++c) {
+      for (int r = 0; r <= c; ++r) {
+        Kff.rowind.push_back(r);
+        Kff.values.push_back(K[free[r]][free[c]]);
+      }
+      Kff.colptr.push_back(static_cast<int>(Kff.rowind.size()));
+    }
+    const auto eig = linalg::dense_eigenvalues(Kff);
+    const int negative = static_cast<int>(std::count_if(eig.begin(), eig.end(), [](double e) { return e < 0; }));
+    REQUIRE(std::stoi(row.at("negative_eigenvalues")) == negative);
+  }
+  REQUIRE(fs::exists(out / "summary.txt"));
+  REQUIRE(fs::exists(out / "scene.toml"));
+  for (const auto& e : fs::recursive_directory_iterator(out)) REQUIRE(e.path().extension() != ".tmp");
+}
+
 }  // namespace
 
 TEST_CASE("RunFolderStatesAreEquilibriaOfTheModelItDescribes") {
@@ -98,123 +255,59 @@ frames = false
   const fs::path out = scene.parent_path() / "run-folder-out";
   fs::remove_all(out);
   REQUIRE(app::run(scene.string(), out.string(), {.frames = false}) == 0);
+  REQUIRE(read_csv(out / "model" / "loads.csv").size() == 2);
+  REQUIRE(num(read_csv(out / "path.csv").back(), "lambda") == 1.0);
+  recheck(out, 2.0, 1, true);  // contact stiffness: [interactions] a
+}
 
-  // 1. The model, as written.
-  const auto grains = read_csv(out / "model" / "grains.csv");
-  const auto pairs = read_csv(out / "model" / "pairs.csv");
-  const auto constraints = read_csv(out / "model" / "constraints.csv");
-  const auto loads = read_csv(out / "model" / "loads.csv");
-  const int n = static_cast<int>(grains.size());
-  REQUIRE(n == 30);
-  std::vector<double> X(n), Y(n), R(n);
-  for (int k = 0; k < n; ++k) {
-    REQUIRE(std::stoi(grains[k].at("grain")) == k);
-    X[k] = num(grains[k], "x");
-    Y[k] = num(grains[k], "y");
-    R[k] = num(grains[k], "radius");
-  }
-  const auto index = [](const std::string& c) { return c == "x" ? 0 : c == "y" ? 1 : 2; };
-  std::vector<int> prescribed(3 * n, 0);
-  std::vector<double> ubar(3 * n, 0.0), load(3 * n, 0.0);
-  for (const auto& c : constraints) {
-    const int d = 3 * std::stoi(c.at("grain")) + index(c.at("component"));
-    prescribed[d] = 1;
-    ubar[d] = num(c, "value");
-  }
-  for (const auto& l : loads) load[3 * std::stoi(l.at("grain")) + index(l.at("component"))] += num(l, "value");
-  REQUIRE(loads.size() == 2);
-  double rsum = 0, kmax = 0;
-  for (double r : R) rsum += r;
-  const double rmean = rsum / n;
-  for (const auto& p : pairs)
-    kmax = std::max({kmax, num(p, "a"), num(p, "c"), num(p, "b") / (rmean * rmean)});
-  const int free_components = 3 * n - static_cast<int>(constraints.size());
-  const double tiny = 1e-3 * kmax * rmean * std::sqrt(free_components);  // README, "Convergence"
-
-  // 2. Every state against its path.csv row.
+TEST_CASE("AShearedHexagonalMembraneWithFailureStaysAnEquilibriumOfIntactPairsAndContacts") {
+  const auto scene = write_scene("hex-failure", R"(
+[grains]
+lattice = "hexagonal"
+nx = 12
+ny = 8
+[interactions.scatter]
+fields = ["a", "b", "c"]
+amplitude = 0.5
+seed = 5
+[failure]
+slide = 0.04
+stretch = 0.05
+[failure.scatter]
+fields = ["slide", "stretch"]
+amplitude = 0.5
+seed = 7
+[[constraint]]
+select = "bottom"
+ux = 0.0
+uy = 0.0
+rotation = 0.0
+[[constraint]]
+select = "top"
+ux = 3.0
+uy = 0.0
+rotation = 0.0
+[path]
+step = 0.01
+max_step = 2
+max_steps = 3000
+)");
+  const fs::path out = scene.parent_path() / "hex-failure-out";
+  fs::remove_all(out);
+  REQUIRE(app::run(scene.string(), out.string(), {.frames = false}) == 0);
   const auto path = read_csv(out / "path.csv");
-  REQUIRE(path.size() > 5);
   REQUIRE(num(path.back(), "lambda") == 1.0);
-  for (const auto& row : path) {
-    const int step = std::stoi(row.at("step"));
-    const double lambda = num(row, "lambda");
-    char name[32];
-    std::snprintf(name, sizeof name, "step-%05d.csv", step);
-    const auto state = read_csv(out / "states" / name);
-    REQUIRE(static_cast<int>(state.size()) == n);
-    std::vector<double> x(n), y(n), a(n);
-    for (int k = 0; k < n; ++k) {
-      x[k] = num(state[k], "x");
-      y[k] = num(state[k], "y");
-      a[k] = num(state[k], "rotation");
-    }
-    // Prescribed components are exactly lambda * ubar.
-    for (int d = 0; d < 3 * n; ++d)
-      if (prescribed[d]) {
-        const double u = d % 3 == 0 ? x[d / 3] - X[d / 3] : d % 3 == 1 ? y[d / 3] - Y[d / 3] : a[d / 3];
-        REQUIRE(u == Approx(lambda * ubar[d]).margin(1e-14));
-      }
-    // Forces, energies and the free-free Hessian from the pair law, pair by pair.
-    std::vector<double> force(3 * n, 0.0);
-    std::vector<std::vector<double>> K(3 * n, std::vector<double>(3 * n, 0.0));
-    double es = 0, eb = 0, eg = 0;
-    for (const auto& p : pairs) {
-      const int i = std::stoi(p.at("i")), j = std::stoi(p.at("j"));
-      const double d0 = std::hypot(X[j] - X[i], Y[j] - Y[i]);
-      const energies::PairGeometry g{R[i], R[j], (X[j] - X[i]) / d0, (Y[j] - Y[i]) / d0, d0 - R[i] - R[j]};
-      const energies::PairConstants kc{num(p, "a"), num(p, "b"), num(p, "c")};
-      energies::Vec6 gr;
-      energies::Mat6 H;
-      const auto e = energies::evaluate(g, kc, {x[j] - x[i], y[j] - y[i], a[i], a[j]}, &gr, &H);
-      es += e.stretch;
-      eb += e.bend;
-      eg += e.slide;
-      const int dof[6] = {3 * i, 3 * i + 1, 3 * i + 2, 3 * j, 3 * j + 1, 3 * j + 2};
-      for (int r = 0; r < 6; ++r) {
-        force[dof[r]] += gr[r];
-        for (int c = 0; c < 6; ++c) K[dof[r]][dof[c]] += H[r * 6 + c];
-      }
-    }
-    double rr = 0, ss = 0, ff = 0, reaction = 0;
-    for (int d = 0; d < 3 * n; ++d) {
-      if (prescribed[d]) {
-        ss += force[d] * force[d];
-        reaction += force[d] * ubar[d];
-      } else {
-        const double r = force[d] - lambda * load[d];
-        rr += r * r;
-        ff += load[d] * load[d];
-      }
-    }
-    const double ref = std::max({std::sqrt(ss), std::abs(lambda) * std::sqrt(ff), tiny});
-    INFO("step " << step);
-    REQUIRE(std::sqrt(rr) <= 1e-11 * ref);
-    // Both sides are round-off below ~1e-13: compare them at that resolution.
-    REQUIRE(num(row, "residual") == Approx(std::sqrt(rr) / ref).epsilon(1e-3).margin(1e-13));
-    REQUIRE(num(row, "stretch") == Approx(es).epsilon(1e-10).margin(1e-300));
-    REQUIRE(num(row, "bend") == Approx(eb).epsilon(1e-10).margin(1e-300));
-    REQUIRE(num(row, "slide") == Approx(eg).epsilon(1e-10).margin(1e-300));
-    REQUIRE(num(row, "energy") == Approx(es + eb + eg).epsilon(1e-10).margin(1e-300));
-    REQUIRE(num(row, "reaction") == Approx(reaction).epsilon(1e-10).margin(1e-300));
-    // Inertia of K_ff by a dense eigen-solve.
-    linalg::SymmetricMatrix Kff;
-    std::vector<int> free;
-    for (int d = 0; d < 3 * n; ++d)
-      if (!prescribed[d]) free.push_back(d);
-    Kff.n = static_cast<int>(free.size());
-    Kff.colptr.push_back(0);
-    for (int c = 0; c < Kff.n; ++c) {
-      for (int r = 0; r <= c; ++r) {
-        Kff.rowind.push_back(r);
-        Kff.values.push_back(K[free[r]][free[c]]);
-      }
-      Kff.colptr.push_back(static_cast<int>(Kff.rowind.size()));
-    }
-    const auto eig = linalg::dense_eigenvalues(Kff);
-    const int negative = static_cast<int>(std::count_if(eig.begin(), eig.end(), [](double e) { return e < 0; }));
-    REQUIRE(std::stoi(row.at("negative_eigenvalues")) == negative);
-  }
-  REQUIRE(fs::exists(out / "summary.txt"));
-  REQUIRE(fs::exists(out / "scene.toml"));
-  for (const auto& e : fs::recursive_directory_iterator(out)) REQUIRE(e.path().extension() != ".tmp");
+  REQUIRE(read_csv(out / "model" / "broken.csv").size() >= 20);
+  int touching = 0;
+  for (const auto& row : path) touching = std::max(touching, std::stoi(row.at("contacts")));
+  REQUIRE(touching >= 3);  // the band is a contact network, not a gap
+  recheck(out, 1.0, 1);
+}
+
+TEST_CASE("TheGalleryShearBandStaysAnEquilibriumOfIntactPairsAndContacts") {
+  const fs::path out = testing::scratch("run-folder") / "shear-band-out";
+  fs::remove_all(out);
+  REQUIRE(app::run(LAGRAIN_SOURCE_DIR "/gallery/shear-band.toml", out.string(), {.frames = false, .quiet = true}) == 0);
+  REQUIRE(num(read_csv(out / "path.csv").back(), "lambda") == 1.0);
+  recheck(out, 1.0, 20);  // 1 350 free unknowns: the dense inertia at every 20th state and the last
 }

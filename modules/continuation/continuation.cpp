@@ -372,9 +372,19 @@ class Tracer {
   bool correct(Point& x, const Tangent* plane, int& iterations, std::vector<double>& history) {
     double previous = INFINITY;
     int growth = 0, its = 0;
+    int contacts = -1, halvings = 0;  // contact (issue 11)
+    Point before;
     for (;;) {
       if (!evaluate(x)) return false;
       const double rel = ev_.relative_residual();
+      // Contact (issue 11): an update that switched contacts on or off and raised the residual is
+      // halved (Newton cycles across the kink of a grazing contact otherwise).
+      if (its > 0 && rel > previous && ev_.contacts != contacts && halvings < 20) {
+        for (int f = 0; f < m_.free(); ++f) x.u[m_.free_dofs[f]] = 0.5 * (before.u[m_.free_dofs[f]] + x.u[m_.free_dofs[f]]);
+        x.lambda = 0.5 * (before.lambda + x.lambda);
+        ++halvings;
+        continue;
+      }
       history.push_back(rel);
       if (rel <= o_.tolerance) {
         iterations += its;
@@ -383,6 +393,7 @@ class Tracer {
       if (its >= o_.max_iterations) return false;
       if (rel > previous && ++growth >= 3) return false;  // diverging: cut the step back
       previous = rel;
+      if (m_.contact) contacts = ev_.contacts, before = x;
       if (factorize() == linalg::FactorStatus::singular) return false;
       rhs_.resize(ev_.residual.size());
       for (std::size_t f = 0; f < rhs_.size(); ++f) rhs_[f] = -ev_.residual[f];
@@ -679,7 +690,7 @@ class Tracer {
       double tau = 0, dtau = 1;
       int its = 0;
       std::vector<double> hist;
-      bool pinned = false;
+      bool pinned = false, leapt = false;
       while (tau < 1) {
         const double next = std::min(1.0, tau + dtau);
         for (std::size_t h = 0; h < hits.size(); ++h)
@@ -702,6 +713,12 @@ class Tracer {
           tau = next;
           dtau = std::min(1.0, 2 * dtau);
         } else if ((dtau *= 0.5) < 1.0 / 1024) {
+          // Contact (issue 11): a ramp that stalls has met a fold (a piece snaps): the rest at once.
+          if (m_.contact && !leapt) {
+            leapt = true;
+            dtau = 1 - tau;
+            continue;
+          }
           why = fmt::format("after pair {} failed at lambda = {:.17g}, no equilibrium was found with its stiffness "
                             "ramped down to {:.3g} of its value",
                             hits[0].pair, cur.x.lambda, 1 - tau);
