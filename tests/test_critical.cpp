@@ -301,6 +301,7 @@ TEST_CASE("RiksTracesASnapBackUnderDisplacementControl") {
   // displacement itself has to go back while the arch snaps (a snap-back).
   auto sc = arch(21, 40.0, 10);
   sc.constraints.push_back(testing::constrain(SelectKind::ids, {31, 41}, std::nullopt, -8.0, std::nullopt));
+  sc.contact.enabled = false;  // the T's arms lie 0.0125 above the arch and would rest on it: a spring at the crown only
   const auto m = assembly::build_model(sc);
   scene::PathOptions o;
   o.step = 0.02;

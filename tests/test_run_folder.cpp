@@ -128,7 +128,7 @@ void recheck(const fs::path& out, double k, int inertia_every, bool unpinned = f
     std::vector<std::vector<double>> K(3 * n, std::vector<double>(3 * n, 0.0));
     std::vector<std::vector<char>> joined(n, std::vector<char>(n, 0));
     double es = 0, eb = 0, eg = 0, ec = 0;
-    int contacts = 0;
+    int contacts = 0, grazing = 0;  // grazing: overlaps within round-off of zero, either side
     for (std::size_t q = 0; q < pairs.size(); ++q) {
       if (gone[q] <= step) continue;
       const auto& p = pairs[q];
@@ -157,6 +157,7 @@ void recheck(const fs::path& out, double k, int inertia_every, bool unpinned = f
         energies::Vec4 gr;
         energies::Mat4 H;
         const auto e = energies::contact(R[i], R[j], k, x[j] - x[i], y[j] - y[i], &gr, &H);
+        grazing += std::abs(e.overlap) <= 1e-12 * (R[i] + R[j]);
         if (!e.active()) continue;
         ++contacts;
         ec += e.energy;
@@ -185,8 +186,10 @@ void recheck(const fs::path& out, double k, int inertia_every, bool unpinned = f
     // Both sides are round-off below ~1e-13: compare them at that resolution.
     if (unpinned) REQUIRE(num(row, "residual") == Approx(std::sqrt(rr) / ref).epsilon(1e-3).margin(1e-13));
     REQUIRE(closest >= 0.8);
-    REQUIRE(std::stoi(row.at("contacts")) == contacts);
-    REQUIRE(num(row, "contact") == Approx(ec).epsilon(1e-8).margin(1e-300));
+    // The program forms centre differences from the reference ones (less round-off): only grazing
+    // contacts may count differently.
+    REQUIRE(std::abs(std::stoi(row.at("contacts")) - contacts) <= grazing);
+    REQUIRE(num(row, "contact") == Approx(ec).epsilon(1e-8).margin(1e-20));
     REQUIRE(num(row, "stretch") == Approx(es).epsilon(1e-10).margin(1e-300));
     REQUIRE(num(row, "bend") == Approx(eb).epsilon(1e-10).margin(1e-300));
     REQUIRE(num(row, "slide") == Approx(eg).epsilon(1e-10).margin(1e-300));

@@ -280,6 +280,34 @@ int bench(const BenchOptions& o) {
     for (std::size_t k = 0; k < fit_n.size(); ++k) sxy += (fit_n[k] - mn) * (fit_t[k] - mt), sxx += (fit_n[k] - mn) * (fit_n[k] - mn);
     std::printf("fitted: seconds per iteration ~ unknowns^%.2f (the default solver, 10^4 grains and up)\n", sxy / sxx);
   }
+  // Contact (issue 11): the same path with contact on and off, alternately, in one run.
+  {
+    const int side = 100, steps = 5;
+    std::vector<double> ratio, on_s, off_s;
+    int contacts = 0, analyses = 0;
+    for (int r = 0; r < repeats; ++r) {
+      double t[2];
+      for (int on = 0; on < 2; ++on) {
+        auto sc = sheared(side);
+        sc.contact.enabled = on;
+        const auto model = assembly::build_model(sc);
+        scene::PathOptions p;
+        p.max_steps = steps;
+        const auto t0 = Clock::now();
+        const auto summary = continuation::trace(model, p, [&](const continuation::Step& s) {
+          if (on) contacts = std::max(contacts, s.contacts);
+          return true;
+        });
+        t[on] = seconds(t0, Clock::now());
+        if (on) analyses = summary.analyses;
+      }
+      on_s.push_back(t[1]), off_s.push_back(t[0]), ratio.push_back(t[1] / t[0]);
+    }
+    std::printf("contact on / off, %d x %d shear without failure, %d Riks steps, median of %d: %.3f s / %.3f s = "
+                "%.3f (%d active contacts at most, %d symbolic analyses)\n",
+                side, side, steps, repeats, median(on_s), median(off_s), median(ratio), contacts, analyses);
+    std::fflush(stdout);
+  }
   // Drawing and writing a frame is the other per-step cost of a rendered run.
   const int grains = 100000, width = 1280, height = 720, frame_repeats = 5;
   const double draw = render::benchmark_frame(grains, width, height, frame_repeats);

@@ -379,7 +379,7 @@ class Tracer {
       const double rel = ev_.relative_residual();
       // Contact (issue 11): an update that switched contacts on or off and raised the residual is
       // halved (Newton cycles across the kink of a grazing contact otherwise).
-      if (its > 0 && rel > previous && ev_.contacts != contacts && halvings < 20) {
+      if (m_.contact && its > 0 && rel > previous && ev_.contacts != contacts && halvings < 20) {
         for (int f = 0; f < m_.free(); ++f) x.u[m_.free_dofs[f]] = 0.5 * (before.u[m_.free_dofs[f]] + x.u[m_.free_dofs[f]]);
         x.lambda = 0.5 * (before.lambda + x.lambda);
         ++halvings;
