@@ -156,9 +156,12 @@ void draw_run(const fs::path& dir, const scene::Scene& sc, const assembly::Model
   for (std::size_t k = 0; k < m.grains.size(); ++k) f.radius[k] = m.grains[k].radius;
   for (const auto& p : m.pairs) f.bonds.push_back({p.i, p.j});
   f.broken.assign(m.pairs.size(), 0);
+  assembly::Model live = m;  // intact pairs as the path goes: contact acts where none joins two grains
   for (std::size_t k = 0; k < steps.size(); ++k) {
     const auto& s = steps[k];
-    for (int p : s.broken) f.broken[p] = 1;  // broken for good from this step on
+    for (int p : s.broken) f.broken[p] = 1, live.intact[p] = 0;  // broken for good from this step on
+    f.contacts.clear();
+    for (const auto& c : assembly::active_contacts(live, s.u)) f.contacts.push_back({c.i, c.j});
     f.x.resize(m.grains.size());
     f.y.resize(m.grains.size());
     f.rotation.resize(m.grains.size());

@@ -234,6 +234,7 @@ constexpr Rgb kInk{25, 25, 25};             // text, outlines, rotation marks, a
 constexpr Rgb kNoValue{170, 170, 170};      // grains whose value is NaN
 constexpr Rgba kBond{70, 70, 70, 150};
 constexpr Rgba kBrokenBond{215, 25, 25, 230};
+constexpr Rgba kContact{235, 0, 235, 240};  // magenta: apart from viridis, grey bonds and red stubs
 constexpr Rgba kGrid{225, 225, 225, 255};
 constexpr int kGlyph = 8;                   // font cell, pixels at scale 1
 constexpr double kNaN = std::numeric_limits<double>::quiet_NaN();
@@ -518,9 +519,11 @@ void check_frame(const Frame& f) {
         n, f.y.size(), f.radius.size(), f.rotation.size(), f.value.size()));
   if (!f.broken.empty() && f.broken.size() != f.bonds.size())
     throw std::invalid_argument(fmt::format("Frame: {} broken flags for {} bonds", f.broken.size(), f.bonds.size()));
-  for (const auto& [a, b] : f.bonds)
-    if (a < 0 || b < 0 || std::size_t(a) >= n || std::size_t(b) >= n)
-      throw std::invalid_argument(fmt::format("Frame: bond ({}, {}) names a grain outside 0..{}", a, b, n - 1));
+  for (const auto* list : {&f.bonds, &f.contacts})
+    for (const auto& [a, b] : *list)
+      if (a < 0 || b < 0 || std::size_t(a) >= n || std::size_t(b) >= n)
+        throw std::invalid_argument(fmt::format("Frame: {} ({}, {}) names a grain outside 0..{}",
+                                                list == &f.bonds ? "bond" : "contact", a, b, n - 1));
 }
 
 void draw_colour_bar(Image& image, const FrameLayout& l, const View& view) {
@@ -1031,6 +1034,8 @@ Image Renderer::draw(const Frame& frame, const View& view) {
     bonds.push_back({xi, yi, xi + stub * (xj - xi), yi + stub * (yj - yi), 1.5f * bond_half_width, kBrokenBond});
     bonds.push_back({xj, yj, xj + stub * (xi - xj), yj + stub * (yi - yj), 1.5f * bond_half_width, kBrokenBond});
   }
+  for (const auto& [i, j] : frame.contacts)  // thinner than bonds, drawn over them
+    bonds.push_back({float(frame.x[i]), float(frame.y[i]), float(frame.x[j]), float(frame.y[j]), 0.6f * bond_half_width, kContact});
 
   const Transform t = gl_transform(map, gl.height);
   gl.begin();
