@@ -287,7 +287,8 @@ int bench(const BenchOptions& o) {
     int contacts = 0, analyses = 0;
     for (int r = 0; r < repeats; ++r) {
       double t[2];
-      for (int on = 0; on < 2; ++on) {
+      for (int k = 0; k < 2; ++k) {
+        const int on = k ^ (r % 2);  // alternate which goes first: a busy machine drifts
         auto sc = sheared(side);
         sc.contact.enabled = on;
         const auto model = assembly::build_model(sc);
@@ -303,8 +304,8 @@ int bench(const BenchOptions& o) {
       }
       on_s.push_back(t[1]), off_s.push_back(t[0]), ratio.push_back(t[1] / t[0]);
     }
-    std::printf("contact on / off, %d x %d shear without failure, %d Riks steps, median of %d: %.3f s / %.3f s = "
-                "%.3f (%d active contacts at most, %d symbolic analyses)\n",
+    std::printf("contact on / off, %d x %d shear without failure, %d Riks steps, median of %d: %.3f s / %.3f s, "
+                "median ratio %.3f (%d active contacts at most, %d symbolic analyses)\n",
                 side, side, steps, repeats, median(on_s), median(off_s), median(ratio), contacts, analyses);
     std::fflush(stdout);
   }
