@@ -319,3 +319,21 @@ TEST_CASE("ContactOffLetsGrainsPassAndAJumpPastIsCutBack") {
   REQUIRE(t_off.steps.back().contacts == 0);
   REQUIRE(t_off.steps.back().contact == 0.0);
 }
+
+TEST_CASE("ContactKeysHaveTheirDefaultsAndBadValuesNameTheKey") {
+  const auto base = std::string("[interactions]\na = 3.0\n[[constraint]]\nselect = 'left'\nux = 0.0\nuy = 0.0\nrotation = 0.0\n"
+                                "[[constraint]]\nselect = 'right'\nux = 1.0\n");
+  const auto sc = scene::parse_scene(base, "c.toml");
+  REQUIRE(sc.contact.enabled);
+  REQUIRE(!sc.contact.stiffness);
+  const auto m = assembly::build_model(sc);
+  REQUIRE(m.contact);
+  REQUIRE(m.contact_stiffness == 3.0);  // [interactions] a
+  const auto off = scene::parse_scene(base + "[contact]\nenabled = false\nstiffness = 7\n", "c.toml");
+  REQUIRE(!off.contact.enabled);
+  REQUIRE(*off.contact.stiffness == 7.0);
+  REQUIRE_THROWS_WITH(scene::parse_scene(base + "[contact]\nstiffness = 0.0\n", "c.toml"),
+                      Catch::Contains("c.toml:12: key 'contact.stiffness'"));
+  REQUIRE_THROWS_WITH(scene::parse_scene(base + "[contact]\nenabled = 1\n", "c.toml"), Catch::Contains("enabled"));
+  REQUIRE_THROWS_WITH(scene::parse_scene(base + "[contact]\nstiffnes = 1.0\n", "c.toml"), Catch::Contains("stiffness"));
+}
