@@ -66,6 +66,7 @@ std::vector<Snapshot> written_steps(const fs::path& dir, const assembly::Model& 
     s.event = c[10] == "limit" ? continuation::Event::limit : c[10] == "bifurcation" ? continuation::Event::bifurcation
             : c[10] == "failure" ? continuation::Event::failure : continuation::Event::none;
     s.load_displacement = std::stod(c[11]);
+    if (c.size() >= 14) s.contact = std::stod(c[13]);
     if (with_states) {
       const auto st = output::read_state(dir / "states" / (output::step_name(s.step) + ".csv"));
       s.u.resize(m.dofs());
@@ -136,7 +137,7 @@ int run(const std::string& scene_file, const std::string& out_dir, const RunOpti
     auto observer = [&](const continuation::Step& s) {
       writer.add(s);
       snapshots.push_back({s.step, s.lambda, s.reaction, s.load_displacement, s.stretch, s.bend, s.slide,
-                           s.negative_eigenvalues, s.event, s.broken, frames ? s.u : std::vector<double>{}});
+                           s.negative_eigenvalues, s.event, s.broken, frames ? s.u : std::vector<double>{}, s.contact});
       if (tty)
         std::fprintf(stderr, "\r  step %5d  lambda %-12.6g  iterations %2d  negative eigenvalues %d  %-12s", s.step,
                      s.lambda, s.iterations, s.negative_eigenvalues, continuation::event_name(s.event));

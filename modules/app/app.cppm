@@ -58,6 +58,7 @@ struct Snapshot {
   continuation::Event event = continuation::Event::none;
   std::vector<int> broken;  // pairs that failed into this step
   std::vector<double> u;
+  double contact = 0;       // contact energy (issue 11)
 };
 
 // Frames (when asked), path.png and energy.png of a run: camera and colour scale fixed over all steps.

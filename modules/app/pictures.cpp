@@ -102,15 +102,19 @@ render::Chart energy_chart(const std::vector<Snapshot>& steps) {
   c.xlabel = "lambda";
   c.ylabel = "energy";
   render::Series total{"total", {}, {}, grey}, st{"stretch", {}, {}, blue}, be{"bend", {}, {}, orange},
-      sl{"slide", {}, {}, green};
+      sl{"slide", {}, {}, green}, co{"contact", {}, {}, {200, 0, 200}};
+  bool touching = false;
   for (const auto& s : steps) {
-    for (auto* series : {&total, &st, &be, &sl}) series->x.push_back(s.lambda);
-    total.y.push_back(s.stretch + s.bend + s.slide);
+    for (auto* series : {&total, &st, &be, &sl, &co}) series->x.push_back(s.lambda);
+    total.y.push_back(s.stretch + s.bend + s.slide + s.contact);
     st.y.push_back(s.stretch);
     be.y.push_back(s.bend);
     sl.y.push_back(s.slide);
+    co.y.push_back(s.contact);
+    touching = touching || s.contact > 0;
   }
   c.series = {total, st, be, sl};
+  if (touching) c.series.push_back(co);  // only where contact stores energy
   return c;
 }
 
