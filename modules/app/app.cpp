@@ -284,7 +284,7 @@ int bench(const BenchOptions& o) {
   // Contact (issue 11): the same path with contact on and off, alternately, in one run.
   {
     const int side = 100, steps = 5;
-    std::vector<double> ratio, on_s, off_s;
+    std::vector<double> ratio, on_s, off_s, on_a, off_a;
     int contacts = 0, analyses = 0;
     for (int r = 0; r < repeats; ++r) {
       double t[2];
@@ -301,13 +301,15 @@ int bench(const BenchOptions& o) {
           return true;
         });
         t[on] = seconds(t0, Clock::now());
+        (on ? on_a : off_a).push_back(summary.assemble_seconds);  // detection is part of assembly
         if (on) analyses = summary.analyses;
       }
       on_s.push_back(t[1]), off_s.push_back(t[0]), ratio.push_back(t[1] / t[0]);
     }
     std::printf("contact on / off, %d x %d shear without failure, %d Riks steps, median of %d: %.3f s / %.3f s, "
-                "median ratio %.3f (%d active contacts at most, %d symbolic analyses)\n",
-                side, side, steps, repeats, median(on_s), median(off_s), median(ratio), contacts, analyses);
+                "median ratio %.3f; assembly %.3f s / %.3f s (%d active contacts at most, %d symbolic analyses)\n",
+                side, side, steps, repeats, median(on_s), median(off_s), median(ratio), median(on_a), median(off_a),
+                contacts, analyses);
     std::fflush(stdout);
   }
   // Drawing and writing a frame is the other per-step cost of a rendered run.
