@@ -53,7 +53,6 @@ ux = 2.0
 uy = 0.0
 rotation = 0.0
 [path]
-lambda_end = 0.6   # beyond, the grains of the band jam against the top's fixed height (overlaps near 0.2 (r_i + r_j))
 step = 0.004
 max_step = 1
 max_steps = 2000

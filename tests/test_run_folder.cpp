@@ -310,6 +310,47 @@ max_steps = 3000
   recheck(out, 1.0, 1);
 }
 
+TEST_CASE("AJammedHexagonalBandSnapsToEquilibriaOfIntactPairsAndContacts") {
+  // Slide failures only, the top's height prescribed: the band's grains jam (overlaps up to 0.18
+  // (r_i + r_j)) and, near lambda = 0.72, a failure's stiffness ramp meets a fold and the pieces
+  // snap (descent to the next stable state).
+  const auto scene = write_scene("hex-jam", R"(
+[grains]
+lattice = "hexagonal"
+nx = 24
+ny = 12
+[interactions.scatter]
+fields = ["a", "b", "c"]
+amplitude = 0.5
+seed = 3
+[failure]
+slide = 0.06
+[failure.scatter]
+fields = ["slide"]
+amplitude = 0.4
+seed = 5
+[[constraint]]
+select = "bottom"
+ux = 0.0
+uy = 0.0
+rotation = 0.0
+[[constraint]]
+select = "top"
+ux = 2.0
+uy = 0.0
+rotation = 0.0
+[path]
+step = 0.004
+max_step = 1
+max_steps = 2000
+)");
+  const fs::path out = scene.parent_path() / "hex-jam-out";
+  fs::remove_all(out);
+  REQUIRE(app::run(scene.string(), out.string(), {.frames = false, .quiet = true}) == 0);
+  REQUIRE(num(read_csv(out / "path.csv").back(), "lambda") == 1.0);
+  recheck(out, 1.0, 25);  // 792 free unknowns: the dense inertia at every 25th state and the last
+}
+
 TEST_CASE("TheGalleryShearBandStaysAnEquilibriumOfIntactPairsAndContacts") {
   const fs::path out = testing::scratch("run-folder") / "shear-band-out";
   fs::remove_all(out);

@@ -608,6 +608,47 @@ class Tracer {
 
   // ---- failure of interactions ----
 
+  // Contact (issue 11): past a fold of a failure's ramp there is no equilibrium nearby (a piece
+  // resting on contacts snaps). Descends the potential at fixed lambda to the next stable state:
+  // steps -(K_ff + mu W)^-1 r, kept when Pi does not grow, mu quartered after each kept step and
+  // quadrupled after each refused one (Levenberg-Marquardt), so the end is Newton's.
+  bool descend(Point& x, int& iterations, std::vector<double>& history) {
+    if (!evaluate(x) || m_.free() == 0) return false;
+    const auto potential = [&](const Point& p) { return ev_.energy() - p.lambda * load_displacement(m_, p.u); };
+    double pi = potential(x), rel = ev_.relative_residual(), diagonal = 0;
+    const auto& K0 = asm_->matrix();
+    for (int f = 0; f < K0.n; ++f) diagonal += std::abs(K0.values[K0.colptr[f + 1] - 1]) / weight_[f];
+    double mu = 1e-2 * diagonal / K0.n;
+    for (int it = 0; it < 400; ++it) {
+      history.push_back(rel);
+      if (rel <= o_.tolerance) return true;
+      linalg::SymmetricMatrix K = asm_->matrix();
+      for (int f = 0; f < K.n; ++f) K.values[K.colptr[f + 1] - 1] += mu * weight_[f];  // diagonal: last of its column
+      if (asm_->patterns() != patterns_seen_) solver_->new_pattern(), patterns_seen_ = asm_->patterns();
+      if (solver_->factorize(K) != linalg::FactorStatus::positive_definite) {
+        mu *= 4;
+        continue;
+      }
+      rhs_.resize(ev_.residual.size());
+      for (std::size_t f = 0; f < rhs_.size(); ++f) rhs_[f] = -ev_.residual[f];
+      solver_->solve(rhs_, du_);
+      Point y = x;
+      for (int f = 0; f < m_.free(); ++f) y.u[m_.free_dofs[f]] += du_[f];
+      ++summary_.iterations;
+      const bool finite = evaluate(y);
+      const double pi_y = potential(y), rel_y = ev_.relative_residual();
+      // Near the minimum Pi changes below its own round-off: a smaller residual decides there.
+      if (finite && (pi_y < pi || (rel_y < rel && pi_y <= pi + 1e-12 * std::abs(pi)))) {
+        x = std::move(y), pi = pi_y, rel = rel_y, mu *= 0.25;
+        ++iterations;
+      } else {
+        mu *= 4;
+        evaluate(x);
+      }
+    }
+    return false;
+  }
+
   struct Overload {
     double ratio = 0;  // largest measure / threshold of the pair
     int pair = -1;
@@ -708,12 +749,13 @@ class Tracer {
         }
         Point y = x;
         hist.clear();
-        if (correct(y, nullptr, its, hist)) {
+        if (leapt ? descend(y, its, hist) : correct(y, nullptr, its, hist)) {
           x = std::move(y);
           tau = next;
           dtau = std::min(1.0, 2 * dtau);
         } else if ((dtau *= 0.5) < 1.0 / 1024) {
-          // Contact (issue 11): a ramp that stalls has met a fold (a piece snaps): the rest at once.
+          // Contact (issue 11): a ramp that stalls has met a fold (a piece snaps): the rest at once,
+          // by descent to the next stable state.
           if (m_.contact && !leapt) {
             leapt = true;
             dtau = 1 - tau;
