@@ -325,11 +325,18 @@ step = 0.1
 max_steps = 12
 )");
   std::vector<std::map<std::string, std::string>> results;
-  for (const char* threads : {"1", "1", "2", "2"}) {
+  // The thread count from the environment and from --threads (which wins over it).
+  const std::vector<std::pair<std::string, std::string>> variants = {
+      {"", "OMP_NUM_THREADS=1"}, {"", "OMP_NUM_THREADS=1"}, {"", "OMP_NUM_THREADS=2"}, {"", "OMP_NUM_THREADS=2"},
+      {" --threads 1", ""}, {" --threads 2", ""}, {" --threads 2", "OMP_NUM_THREADS=1"}};
+  for (const auto& [option, env] : variants) {
     const std::string out = std::string("out") + std::to_string(results.size());
-    const Run r = run_binary(dir, "run scene.toml --out " + out + " --no-frames", std::string("OMP_NUM_THREADS=") + threads);
-    INFO("OMP_NUM_THREADS=" << threads << " stderr: " << r.err);
+    const Run r = run_binary(dir, "run scene.toml --out " + out + " --no-frames" + option, env);
+    INFO(env << option << " stderr: " << r.err);
     REQUIRE(r.status <= 1);  // reaching lambda_end or not, the steps done must agree
+    CHECK(r.err.find("OMP:") == std::string::npos);  // no runtime warning on stderr
+    if (option == " --threads 2")  // given 2, used 2 (or the cores there are, if fewer)
+      CHECK_THAT(read(dir.path / out / "summary.txt"), Catch::Contains("threads (given / used)      2 / "));
     std::map<std::string, std::string> files;
     files["path.csv"] = read(dir.path / out / "path.csv");
     for (const char* sub : {"states", "model"})

@@ -192,6 +192,15 @@ TEST_CASE("RelaxKeysParse") {
   });
 }
 
+TEST_CASE("ThreadsKeyParses") {
+  CHECK(parse("").path.threads == 0);  // the cores available
+  CHECK(parse("[path]\nthreads = 3").path.threads == 3);
+  check_errors({
+      {"[path]\nthreads = -1", "test.toml:2: key 'path.threads': must be an integer >= 0, got -1"},
+      {"[path]\nthreads = 'all'", "test.toml:2: key 'path.threads': expected an integer, got a string"},
+  });
+}
+
 TEST_CASE("SyntaxErrorNamesLine") {
   CHECK_THAT(error_of("[grains]\nnx = = 3\n"), Catch::StartsWith("test.toml:2: TOML syntax error: "));
 }

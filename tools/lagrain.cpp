@@ -1,6 +1,6 @@
 // lagrain — the command line.
-//   lagrain run SCENE.toml --out DIR [--no-frames]   trace the equilibrium path, write DIR
-//   lagrain bench                                     timings per Newton iteration (see README)
+//   lagrain run SCENE.toml --out DIR [--no-frames] [--threads N]   trace the equilibrium path, write DIR
+//   lagrain bench [--step | --load] [--threads N]     timings per Newton iteration (see README)
 //   lagrain gallery [--dir gallery] [--work out/gallery]   run every gallery scene, write gallery/images
 //   lagrain work-precision [--scene S] [--out DIR]    seconds against error of each method
 // Exit status: 0 path reached lambda_end; 1 the solve stopped early (converged steps kept);
@@ -27,11 +27,18 @@ int main(int argc, char** argv) {
   run->add_flag("--no-frames", no_frames, "do not render PNG frames");
   bool resume = false;
   run->add_flag("--resume", resume, "go on from the last checkpoint in --out (after a kill or Ctrl-C)");
+  int run_threads = 0;
+  run->add_option("--threads", run_threads, "threads of every parallel part (default: the scene's [path] threads, "
+                  "else the cores available)")->check(CLI::PositiveNumber);
   auto* bench = cli.add_subcommand("bench", "time assembly, factorisation and solve per Newton iteration");
   app::BenchOptions bench_options;
   bench->add_option("--sizes", bench_options.sides, "square membranes of these side lengths (default 10 100 316)");
   bench->add_option("--repeats", bench_options.repeats, "iterations timed per size (median reported)");
   bench->add_flag("--step", bench_options.step, "time one whole Riks step instead (e.g. --sizes 1000 for 10^6 grains)");
+  bench->add_flag("--load", bench_options.load, "time one static state quiet and beside two busy loops instead "
+                  "(default sizes 100 316, 3 repeats)");
+  bench->add_option("--threads", bench_options.threads, "threads of every parallel part (default: the cores available)")
+      ->check(CLI::PositiveNumber);
   auto* gallery = cli.add_subcommand("gallery", "run every gallery scene and write its pictures into gallery/images");
   std::string gallery_dir = "gallery", work_dir = "out/gallery";
   gallery->add_option("--dir", gallery_dir, "folder of the gallery scenes (*.toml); pictures go to its images/")
@@ -46,8 +53,9 @@ int main(int argc, char** argv) {
   } catch (const CLI::ParseError& e) {
     return cli.exit(e) == 0 ? 0 : 2;
   }
+  if (*bench && bench_options.load && bench->count("--repeats") == 0) bench_options.repeats = 3;
   if (*bench) return app::bench(bench_options);
   if (*gallery) return app::gallery(gallery_dir, work_dir);
   if (*wp) return app::work_precision(wp_scene, wp_out);
-  return app::run(scene_file, out_dir, {.frames = !no_frames, .resume = resume});
+  return app::run(scene_file, out_dir, {.frames = !no_frames, .resume = resume, .threads = run_threads});
 }

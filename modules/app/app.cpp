@@ -30,12 +30,12 @@ namespace {
 std::atomic<bool> interrupted{false};
 extern "C" void on_sigint(int) { interrupted = true; }
 
+}  // namespace
+
 double median(std::vector<double> v) {
   std::sort(v.begin(), v.end());
   return v.empty() ? 0 : v[v.size() / 2];
 }
-
-}  // namespace
 
 // Every error is one line: control characters a scene may carry in a value are escaped here, the
 // one place all messages pass.
@@ -103,6 +103,7 @@ int run(const std::string& scene_file, const std::string& out_dir, const RunOpti
     return 2;
   }
   const bool frames = sc.render.frames && options.frames;
+  linalg::use_threads(options.threads > 0 ? options.threads : sc.path.threads);
   // A resumed run must be the same scene: the folder's copy of it says.
   continuation::Checkpoint checkpoint;
   if (options.resume) {
@@ -175,7 +176,8 @@ double peak_mib() {
   return kib / 1024;
 }
 
-// The benchmark membrane: side x side square packing, bottom clamped, top moved sideways.
+}  // namespace
+
 scene::Scene sheared(int side) {
   scene::Scene sc;
   sc.file = "bench";
@@ -191,12 +193,16 @@ scene::Scene sheared(int side) {
   return sc;
 }
 
+namespace {
+
 using Clock = std::chrono::steady_clock;
 double seconds(Clock::time_point a, Clock::time_point b) { return std::chrono::duration<double>(b - a).count(); }
 
 }  // namespace
 
 int bench(const BenchOptions& o) {
+  const linalg::Threads threads = linalg::use_threads(o.threads);
+  if (o.load) return bench_load(o, threads);
   std::vector<int> sides = o.sides.empty() ? std::vector<int>{10, 100, 316} : o.sides;
   const int repeats = std::max(o.repeats, 1);
   if (o.step) {

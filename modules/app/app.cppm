@@ -18,6 +18,7 @@ struct RunOptions {
   bool frames = true;   // --no-frames turns them off whatever the scene says
   bool quiet = false;   // no summary line, no progress (the gallery prints its own)
   bool resume = false;  // --resume: go on from the run folder's checkpoint
+  int threads = 0;      // --threads: wins over the scene's [path] threads; 0: the scene's
 };
 int run(const std::string& scene_file, const std::string& out_dir, const RunOptions& options = {});
 
@@ -28,6 +29,8 @@ struct BenchOptions {
                                         linalg::Backend::simplicial, linalg::Backend::eigen};
   int max_free_for_variants = 400000;  // the slower variants only up to this many unknowns
   bool step = false;           // time one whole Riks step instead of one Newton iteration
+  int threads = 0;             // --threads; 0: the cores available
+  bool load = false;           // --load: one static state quiet and beside two busy loops instead
 };
 
 // `lagrain bench`: per-iteration timings of each linear solver, or of one whole step.
@@ -49,6 +52,12 @@ namespace lagrain::app {
 
 // "lagrain: WHAT" on stderr: the one line of a failure.
 void error_line(const std::string& what);
+
+double median(std::vector<double> v);  // the upper median; 0 when empty
+// The benchmark membrane: side x side square packing, bottom clamped, top moved sideways by side / 10.
+scene::Scene sheared(int side);
+// `lagrain bench --load` (load.cpp): one static state, quiet and beside two busy loops, interleaved.
+int bench_load(const BenchOptions& options, const linalg::Threads& threads);
 
 // What the pictures of a run need of each step.
 struct Snapshot {

@@ -15,7 +15,6 @@ module;
 #include <string>
 #include <vector>
 #include <fmt/format.h>
-#include <omp.h>
 module lagrain.app;
 import lagrain.scene;
 import lagrain.assembly;
@@ -115,9 +114,9 @@ int work_precision(const std::string& scene_file, const std::string& out_dir) {
     error_line(e.what());
     return 2;
   }
-  // One thread: at this size threads only add a barrier per colour, which stalls whenever other work
-  // shares the cores and would time the machine's load rather than the methods.
-  omp_set_num_threads(1);
+  // One thread: at this size threads only add barriers, which stall whenever other work shares the
+  // cores and would time the machine's load rather than the methods.
+  linalg::use_threads(1);
   const auto started = Clock::now();
   scene::PathOptions base = sc.path;
   base.max_steps = 1000000;  // the sweeps ask for steps far below the scene's own

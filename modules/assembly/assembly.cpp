@@ -259,7 +259,7 @@ Model build_model(const scene::Scene& scene) {
   return m;
 }
 
-Assembler::Assembler(const Model& model) : model_(model) {
+Assembler::Assembler(const Model& model, AssemblerOptions options) : model_(model), options_(options) {
   const int n = static_cast<int>(model.grains.size());
   const int np = static_cast<int>(model.pairs.size());
 
@@ -340,9 +340,15 @@ void Assembler::evaluate(const std::vector<double>& u, double lambda, bool want_
     std::fill(kfp_ubar_.begin(), kfp_ubar_.end(), 0.0);
   }
   const bool moves = !m.prescribed_dofs.empty();
-  for (int c = 0; c + 1 < static_cast<int>(colour_start_.size()); ++c) {
+  // One parallel region for all colours: a barrier between two colours instead of a fork and a join
+  // per colour; chunks handed out as threads come, so a descheduled thread's share is taken by
+  // the others (within a colour every pair writes entries of its own: any order gives the same
+  // bits). Serial below parallel_min_pairs, where the barriers cost more than they save.
+  const int ncolours = colours(), chunk = std::max(options_.chunk, 1);
+#pragma omp parallel if (static_cast<int>(order_.size()) >= options_.parallel_min_pairs)
+  for (int c = 0; c < ncolours; ++c) {
     const int begin = colour_start_[c], end = colour_start_[c + 1];
-#pragma omp parallel for schedule(static)
+#pragma omp for schedule(dynamic, chunk)
     for (int t = begin; t < end; ++t) {
       const int p = order_[t];
       const auto& pr = m.pairs[p];

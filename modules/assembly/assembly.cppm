@@ -67,9 +67,16 @@ struct Evaluation {
   double relative_residual() const { return residual_norm / reference_norm; }
 };
 
+// The assembly's parallel loops (README, Threads).
+struct AssemblerOptions {
+  int parallel_min_pairs = 50000;  // fewer pairs are assembled on one thread: the barriers between
+                                   // colours cost more than they save (measured, README)
+  int chunk = 256;                 // pairs a thread takes at a time
+};
+
 class Assembler {
  public:
-  explicit Assembler(const Model& model);
+  explicit Assembler(const Model& model, AssemblerOptions options = {});
   // u: all 3n unknowns (prescribed ones already set to lambda * ubar). With want_matrix, also
   // assembles K_ff into matrix() and dr_dlambda.
   void evaluate(const std::vector<double>& u, double lambda, bool want_matrix, Evaluation& out);
@@ -81,6 +88,7 @@ class Assembler {
 
  private:
   const Model& model_;
+  AssemblerOptions options_;
   linalg::SymmetricMatrix matrix_;
   std::vector<int> order_;               // pairs sorted by colour
   std::vector<int> colour_start_;        // order_[colour_start_[c] .. colour_start_[c+1]) share no grain

@@ -57,6 +57,7 @@ std::string Summary::full() const {
   row("lambda_end", fmt::format("{:.17g}", lambda_end));
   row("step", fmt::format("{:.17g}", initial_step));
   row("tolerance", fmt::format("{:.3g}", tolerance));
+  row("threads (given / used)", fmt::format("{} / {}", threads_given > 0 ? std::to_string(threads_given) : "auto", threads_used));
   s += "\nDone\n";
   row("converged steps", fmt::format("{}", steps));
   row("final lambda", fmt::format("{:.17g}", final_lambda));
@@ -97,6 +98,9 @@ Summary describe(const assembly::Model& model, const scene::PathOptions& options
   s.lambda_end = options.lambda_end;
   s.tolerance = options.tolerance;
   s.initial_step = options.step;
+  const linalg::Threads threads = linalg::threads();
+  s.threads_given = threads.given;
+  s.threads_used = threads.used;
   return s;
 }
 

@@ -64,6 +64,7 @@ struct Summary {
   std::string method = "none";
   int grains = 0, pairs = 0, unknowns = 0, free = 0, colours = 0;
   double lambda_end = 0, tolerance = 0, initial_step = 0;
+  int threads_given = 0, threads_used = 0;  // linalg::threads() at the start; given 0: the cores available
   Termination termination = Termination::not_run;
   std::string message = "trace was not called";
   int steps = 0;              // converged steps after the reference state

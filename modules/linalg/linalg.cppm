@@ -3,6 +3,7 @@
 // dense eigen-solver for small checks. Everything else works with std::vector<double>.
 module;
 #include <cholmod.h>
+#include <omp.h>
 #include <Eigen/Dense>
 #include <Eigen/SparseCholesky>
 #include <memory>
@@ -89,6 +90,20 @@ class SparseSolver {
 
 // All eigenvalues of a (small) symmetric matrix, ascending; a dense check for tests.
 std::vector<double> dense_eigenvalues(const SymmetricMatrix& A);
+
+// Threads (threads.cpp): one count for every parallel part of the process — the assembly's OpenMP
+// loops, CHOLMOD's (which run on the same runtime) and a threaded BLAS — and threads that sleep
+// while they wait (set before any library starts; the program needs no environment variable).
+struct Threads {
+  int given = 0;      // asked for (--threads, [path] threads, else OMP_NUM_THREADS); 0: the cores available
+  int available = 0;  // cores this process may run on: its affinity mask, within a cgroup CPU quota
+  int used = 0;       // threads of every parallel region: given, at most the cores available
+};
+int available_cores();
+// Sets the thread count of every parallel part; call it before the work starts.
+Threads use_threads(int given);
+// The last setting (before any: the runtime's own).
+Threads threads();
 
 // Small dense helpers on std::vector<double>.
 double dot(const std::vector<double>& a, const std::vector<double>& b);
@@ -214,7 +229,15 @@ FactorStatus SparseSolver::factorize(const SymmetricMatrix& A) {
   if (cholesky_) {
     const auto t1 = std::chrono::steady_clock::now();
     common_.final_ll = 1;
-    cholmod_factorize(&s, cholesky_, &common_);
+    {
+      // CHOLMOD's own OpenMP loops are tiny (one region per supernode: ~25 000 forks and joins per
+      // factorisation at 10^4 grains) and save nothing measurable; under load every join waits for a
+      // descheduled thread. Serial inside, the BLAS does the work (README, Threads).
+      const int levels = omp_get_max_active_levels();
+      omp_set_max_active_levels(0);
+      cholmod_factorize(&s, cholesky_, &common_);
+      omp_set_max_active_levels(levels);
+    }
     if (common_.status == CHOLMOD_OK && cholesky_->minor == cholesky_->n) {
       stats_.factorize_seconds += seconds_since(t1);
       stats_.factor_nonzeros = common_.lnz;

@@ -397,7 +397,7 @@ Load read_load(const Table& t) {
 
 PathOptions read_path(const Table& t) {
   t.allow({"method", "lambda_end", "step", "max_steps", "tolerance", "max_iterations", "target_iterations",
-           "min_step", "max_step", "branch", "relax_tolerance", "relax_max_iterations"});
+           "min_step", "max_step", "branch", "relax_tolerance", "relax_max_iterations", "threads"});
   PathOptions p;
   t.read("method", p.method, methods);
   t.read("lambda_end", p.lambda_end);
@@ -414,6 +414,7 @@ PathOptions read_path(const Table& t) {
   t.read("branch", p.branch, branches);
   t.read("relax_tolerance", p.relax_tolerance, between(0, 1, true, true));
   t.read("relax_max_iterations", p.relax_max_iterations, at_least(1));
+  t.read("threads", p.threads, at_least(0));
   return p;
 }
 

@@ -98,6 +98,7 @@ struct PathOptions {
   Branch branch = Branch::switch_branch;  // at a simple bifurcation
   double relax_tolerance = 1e-6;      // relax: relative residual (as `tolerance`) that ends FIRE at a lambda
   int relax_max_iterations = 1000000; // relax: FIRE iterations per lambda before the run fails
+  int threads = 0;              // threads of every parallel part; 0: the cores available (--threads wins)
 };
 
 enum class ColorField { energy, stretch, bend, slide, rotation };
