@@ -10,6 +10,8 @@ module;
 #include <cmath>
 #include <cstdio>
 #include <cstdlib>
+#include <string>
+#include <utility>
 #include <vector>
 module lagrain.app;
 import lagrain.scene;
@@ -55,6 +57,27 @@ double static_state(int side) {
   return std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
 }
 
+// The reference: a single-threaded loop of plain arithmetic, timed the same way. Its loaded / quiet
+// ratio is the fair share the scheduler gives one thread beside the busy loops at that moment.
+double serial_loop() {
+  const auto t0 = std::chrono::steady_clock::now();
+  volatile double x = 1;
+  for (long k = 0; k < 200000000; ++k) x = x * 0.9999999 + 1e-7;
+  return std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+}
+
+// Median quiet and loaded seconds of `work`, interleaved.
+std::pair<double, double> quiet_and_loaded(int repeats, const auto& work) {
+  work();  // warm-up: page faults and the runtimes' threads, as every later run finds them
+  std::vector<double> quiet, loaded;
+  for (int r = 0; r < repeats; ++r) {
+    quiet.push_back(work());
+    const BusyLoops busy(2);
+    loaded.push_back(work());
+  }
+  return {median(quiet), median(loaded)};
+}
+
 }  // namespace
 
 int bench_load(const BenchOptions& o, const linalg::Threads& threads) {
@@ -65,19 +88,15 @@ int bench_load(const BenchOptions& o, const linalg::Threads& threads) {
   std::printf("One static state (sheared square membrane, lambda 0.5 in one Riks step), quiet and beside two busy\n"
               "loops, interleaved, median of %d; %d threads (%d cores available); load average %.2f at the start\n",
               repeats, threads.used, threads.available, load[0]);
-  std::printf("%9s %10s %10s %14s\n", "grains", "quiet s", "loaded s", "loaded / quiet");
-  for (int side : sides) {
-    static_state(side);  // warm-up: page faults and the runtimes' threads, as every later run finds them
-    std::vector<double> quiet, loaded;
-    for (int r = 0; r < repeats; ++r) {
-      quiet.push_back(static_state(side));
-      const BusyLoops busy(2);
-      loaded.push_back(static_state(side));
-    }
-    const double q = median(quiet), l = median(loaded);
-    std::printf("%9d %10.3f %10.3f %14.2f\n", side * side, q, l, l / q);
+  std::printf("%-24s %10s %10s %14s\n", "", "quiet s", "loaded s", "loaded / quiet");
+  const auto line = [](const std::string& what, std::pair<double, double> t) {
+    std::printf("%-24s %10.3f %10.3f %14.2f\n", what.c_str(), t.first, t.second, t.second / t.first);
     std::fflush(stdout);
-  }
+  };
+  line("single-thread loop", quiet_and_loaded(repeats, serial_loop));
+  for (int side : sides)
+    line(std::to_string(side * side) + " grains", quiet_and_loaded(repeats, [side] { return static_state(side); }));
+  std::printf("(the loop's ratio is the fair share of one thread beside the busy loops on this machine now)\n");
   return 0;
 }
 

@@ -93,7 +93,7 @@ std::vector<double> dense_eigenvalues(const SymmetricMatrix& A);
 
 // Threads (threads.cpp): one count for every parallel part of the process — the assembly's OpenMP
 // loops, CHOLMOD's (which run on the same runtime) and a threaded BLAS — and threads that sleep
-// while they wait (set before any library starts; the program needs no environment variable).
+// while they wait (set before main, before the runtime starts: no environment variable is needed).
 struct Threads {
   int given = 0;      // asked for (--threads, [path] threads, else OMP_NUM_THREADS); 0: the cores available
   int available = 0;  // cores this process may run on: its affinity mask, within a cgroup CPU quota
