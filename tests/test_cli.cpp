@@ -350,3 +350,13 @@ max_steps = 12
     CHECK(results[k] == results[0]);
   }
 }
+
+TEST_CASE("ThreadsOptionOutOfRangeIsRefused") {
+  const TempDir dir;
+  dir.write("scene.toml", "[[constraint]]\nselect = 'left'\nux = 0.0\nuy = 0.0\nrotation = 0.0\n"
+                          "[[constraint]]\nselect = 'right'\nux = 0.1\n");
+  const Run r = run_binary(dir, "run scene.toml --out out --threads 0");
+  CHECK(r.status == 2);
+  CHECK(r.err == "lagrain: --threads: Value 0 not in range 1 to 4096 (see lagrain --help)\n");
+  CHECK_FALSE(fs::exists(dir.path / "out"));
+}

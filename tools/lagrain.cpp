@@ -29,7 +29,7 @@ int main(int argc, char** argv) {
   run->add_flag("--resume", resume, "go on from the last checkpoint in --out (after a kill or Ctrl-C)");
   int run_threads = 0;
   run->add_option("--threads", run_threads, "threads of every parallel part (default: the scene's [path] threads, "
-                  "else the cores available)")->check(CLI::PositiveNumber);
+                  "else the cores available)")->check(CLI::Range(1, 4096));
   auto* bench = cli.add_subcommand("bench", "time assembly, factorisation and solve per Newton iteration");
   app::BenchOptions bench_options;
   bench->add_option("--sizes", bench_options.sides, "square membranes of these side lengths (default 10 100 316)");
@@ -38,7 +38,7 @@ int main(int argc, char** argv) {
   bench->add_flag("--load", bench_options.load, "time one static state quiet and beside two busy loops instead "
                   "(default sizes 100 316, 3 repeats)");
   bench->add_option("--threads", bench_options.threads, "threads of every parallel part (default: the cores available)")
-      ->check(CLI::PositiveNumber);
+      ->check(CLI::Range(1, 4096));
   auto* gallery = cli.add_subcommand("gallery", "run every gallery scene and write its pictures into gallery/images");
   std::string gallery_dir = "gallery", work_dir = "out/gallery";
   gallery->add_option("--dir", gallery_dir, "folder of the gallery scenes (*.toml); pictures go to its images/")
