@@ -94,9 +94,16 @@ std::vector<Contact> active_contacts(const Model& model, const std::vector<doubl
 // u0 to u1 (infinity when none come near): a grain that jumps past another shows here.
 double closest_approach(const Model& model, const std::vector<double>& u0, const std::vector<double>& u1);
 
+// The assembly's parallel loops (README, Threads).
+struct AssemblerOptions {
+  int parallel_min_pairs = 50000;  // fewer pairs are assembled on one thread: the barriers between
+                                   // colours cost more than they save (measured, README)
+  int chunk = 256;                 // pairs a thread takes at a time
+};
+
 class Assembler {
  public:
-  explicit Assembler(const Model& model);
+  explicit Assembler(const Model& model, AssemblerOptions options = {});
   // u: all 3n unknowns (prescribed ones already set to lambda * ubar). With want_matrix, also
   // assembles K_ff into matrix() and dr_dlambda.
   void evaluate(const std::vector<double>& u, double lambda, bool want_matrix, Evaluation& out);
@@ -115,6 +122,7 @@ class Assembler {
 
  private:
   const Model& model_;
+  AssemblerOptions options_;
   linalg::SymmetricMatrix matrix_;
   std::vector<int> order_;               // pairs sorted by colour
   std::vector<int> colour_start_;        // order_[colour_start_[c] .. colour_start_[c+1]) share no grain
