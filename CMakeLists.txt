@@ -33,6 +33,8 @@ find_package(PNG REQUIRED)
 find_package(tomlplusplus REQUIRED)
 find_package(CLI11 REQUIRED)
 find_package(Catch2 REQUIRED)
+# Least squares of `lagrain fit` (Debian libceres-dev); included only by modules/app/fit.cpp.
+find_package(Ceres REQUIRED)
 pkg_check_modules(osmesa REQUIRED IMPORTED_TARGET osmesa)
 # SuiteSparse 5 ships no CMake config.
 find_path(CHOLMOD_INCLUDE_DIR cholmod.h PATH_SUFFIXES suitesparse REQUIRED)
@@ -59,7 +61,7 @@ target_sources(lagrain_core PRIVATE ${LAGRAIN_IMPL})
 target_include_directories(lagrain_core PRIVATE ${CHOLMOD_INCLUDE_DIR})
 target_link_libraries(lagrain_core PUBLIC
   Eigen3::Eigen OpenMP::OpenMP_CXX fmt::fmt PNG::PNG tomlplusplus::tomlplusplus PkgConfig::osmesa
-  ${CHOLMOD_LIBRARY} ${SUITESPARSECONFIG_LIBRARY})
+  ${CHOLMOD_LIBRARY} ${SUITESPARSECONFIG_LIBRARY} Ceres::ceres)
 target_compile_options(lagrain_core PRIVATE -Wall -Wextra)
 
 add_executable(lagrain tools/lagrain.cpp)

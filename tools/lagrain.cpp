@@ -3,9 +3,12 @@
 //   lagrain bench                                     timings per Newton iteration (see README)
 //   lagrain gallery [--dir gallery] [--work out/gallery]   run every gallery scene, write gallery/images
 //   lagrain work-precision [--scene S] [--out DIR]    seconds against error of each method
+//   lagrain sweep TEMPLATE --set KEY=V1,V2 ... --out DIR [--jobs N] [--resume] [--chart Y:X]
+//   lagrain fit SCENE --target CURVE.csv --params a,b,c --out DIR   constants fitted to a curve
 // Exit status: 0 path reached lambda_end; 1 the solve stopped early (converged steps kept);
 // 2 invalid scene or command line (nothing written).
 #include <CLI/CLI.hpp>
+#include <filesystem>
 #include <string>
 import lagrain.app;
 
@@ -41,6 +44,25 @@ int main(int argc, char** argv) {
   std::string wp_scene = "gallery/shear-square.toml", wp_out = "gallery";
   wp->add_option("--scene", wp_scene, "scene file (TOML)")->capture_default_str();
   wp->add_option("--out", wp_out, "folder for work-precision.csv and work-precision.png")->capture_default_str();
+  auto* sweep = cli.add_subcommand("sweep", "run a template scene over the cartesian product of parameter values");
+  app::SweepOptions sweep_options;
+  sweep->add_option("template", sweep_options.template_file, "template scene file (TOML)")->required();
+  sweep->add_option("--set", sweep_options.sets, "KEY=V1,V2,... or KEY=A..B (integers); repeat for more keys")
+      ->required()->allow_extra_args(false);
+  sweep->add_option("--out", sweep_options.out_dir, "folder of the runs and of sweep.csv")->required();
+  sweep->add_option("--jobs", sweep_options.jobs, "runs at a time (default: the cores available)")
+      ->check(CLI::NonNegativeNumber);
+  sweep->add_flag("--resume", sweep_options.resume, "keep the runs of DIR/sweep.csv and run only the others");
+  sweep->add_option("--chart", sweep_options.chart, "Y:X, a sweep.csv column against a --set key, into DIR/sweep.png");
+  auto* fit = cli.add_subcommand("fit", "fit default constants to a measured reaction curve (least squares)");
+  app::FitOptions fit_options;
+  fit->add_option("scene", fit_options.scene_file, "scene file (TOML); its constants are the starting values")->required();
+  fit->add_option("--target", fit_options.target_file, "CSV lambda,reaction (a header naming the columns is allowed)")
+      ->required();
+  fit->add_option("--params", fit_options.params, "constants to fit, of a, b, c")->delimiter(',')->capture_default_str();
+  fit->add_option("--out", fit_options.out_dir, "folder for fit.csv, fit.txt and fit.png")->required();
+  fit->add_option("--max-iterations", fit_options.max_iterations, "Levenberg-Marquardt iterations at most")
+      ->capture_default_str()->check(CLI::PositiveNumber);
   try {
     cli.parse(argc, argv);
   } catch (const CLI::ParseError& e) {
@@ -49,5 +71,12 @@ int main(int argc, char** argv) {
   if (*bench) return app::bench(bench_options);
   if (*gallery) return app::gallery(gallery_dir, work_dir);
   if (*wp) return app::work_precision(wp_scene, wp_out);
+  if (*sweep) {
+    std::error_code ec;  // the runs are children of this very program
+    sweep_options.program = std::filesystem::read_symlink("/proc/self/exe", ec).string();
+    if (ec) sweep_options.program = argv[0];
+    return app::sweep(sweep_options);
+  }
+  if (*fit) return app::fit(fit_options);
   return app::run(scene_file, out_dir, {.frames = !no_frames, .resume = resume});
 }

@@ -2,6 +2,7 @@
 // the data flow, the only module that sees all the others.
 module;
 #include <filesystem>
+#include <stdexcept>
 #include <string>
 #include <vector>
 export module lagrain.app;
@@ -43,9 +44,62 @@ int gallery(const std::string& gallery_dir, const std::string& work_dir);
 // Returns 0, 1 if a run failed or a file could not be written, 2 for an invalid scene.
 int work_precision(const std::string& scene_file, const std::string& out_dir);
 
+// `lagrain sweep`: the cartesian product of the --set values over a template scene, each combination
+// an ordinary run folder DIR/<name> written by a child process `program run` (one thread), `jobs`
+// at a time; DIR/sweep.csv one row per finished run; DIR/sweep.png when `chart` is "Y:X".
+// Returns 0 if every run reached lambda_end, 1 if one did not (or Ctrl-C), 2 for invalid input.
+struct SweepOptions {
+  std::string template_file;
+  std::vector<std::string> sets;  // "KEY=V1,V2,..." or "KEY=A..B" (integers, inclusive)
+  std::string out_dir;
+  int jobs = 0;                   // runs at a time; 0: the cores this process may use
+  bool resume = false;            // keep the rows of DIR/sweep.csv and run only the others
+  std::string chart;              // "Y:X": a sweep.csv result column against a --set key
+  std::string program;            // the lagrain executable the runs are children of
+  bool quiet = false;             // no progress line and no summary line
+};
+int sweep(const SweepOptions& options);
+
+// `lagrain fit`: the default constants `params` (of a, b, c) that make the scene's reaction at the
+// target's lambdas match its reactions in least squares (Ceres, exact Jacobian from model_curve),
+// started from the scene's values. Writes DIR/fit.csv (one row per iteration), DIR/fit.txt (fitted
+// values, standard errors, the solver's report) and DIR/fit.png (measured against fitted).
+// Returns 0 when the solver converged, 1 if not (or a file could not be written), 2 for invalid input.
+struct FitOptions {
+  std::string scene_file;
+  std::string target_file;             // CSV with columns lambda and reaction (a header names them)
+  std::vector<std::string> params{"a", "b", "c"};
+  std::string out_dir;
+  int max_iterations = 100;            // Levenberg-Marquardt iterations at most
+  bool quiet = false;                  // no summary line on stdout
+};
+int fit(const FitOptions& options);
+
+// The scene's reaction at each of `lambdas` with the constants params[j] = values[j], and its exact
+// derivatives jacobian[i][j] = dR(lambda_i)/dp_j: each an equilibrium at exactly lambda_i (Newton
+// from the traced path's states around it), then the tangent system at it (see fit_curve.cpp).
+struct ModelCurve {
+  bool ok = false;
+  std::string message;                          // why not, when !ok
+  std::vector<double> reaction;                 // per lambda
+  std::vector<std::vector<double>> jacobian;    // per lambda, per parameter
+  std::vector<double> path_lambda, path_reaction;  // every step of the traced path
+  std::string path_message;                     // the trace's one-line summary
+};
+ModelCurve model_curve(const scene::Scene& scene, const std::vector<std::string>& params,
+                       const std::vector<double>& values, const std::vector<double>& lambdas);
+// The scene with its default constants params[j] set to values[j] (throws InvalidInput for a name
+// other than a, b, c).
+scene::Scene with_constants(scene::Scene scene, const std::vector<std::string>& params, const std::vector<double>& values);
+
 }  // namespace lagrain::app
 
 namespace lagrain::app {
+
+// Input the user must fix (a bad --set, --chart, --target, ...): reported as one line, exit 2.
+struct InvalidInput : std::runtime_error {
+  using std::runtime_error::runtime_error;
+};
 
 // "lagrain: WHAT" on stderr: the one line of a failure.
 void error_line(const std::string& what);
