@@ -23,8 +23,9 @@ namespace fs = std::filesystem;
 
 namespace {
 
-// A heterogeneous membrane (every constant scattered by up to 50%) sheared and stretched far
-// enough that the curve is nonlinear: a, b and c each shape it.
+// A heterogeneous membrane (every constant scattered by up to 50%), its top row sheared, lifted and
+// turned (3 rad) far enough that a, b and c each shape the curve: under shear alone b carries so
+// little of the reaction that 1% noise leaves it undetermined (standard error 25 times b).
 const std::string membrane = R"(title = "fit membrane"
 [grains]
 nx = 10
@@ -45,8 +46,8 @@ rotation = 0.0
 [[constraint]]
 select = "top"
 ux = 3.0
-uy = 0.5
-rotation = 0.0
+uy = 1.0
+rotation = 3.0
 [path]
 METHOD_
 lambda_end = 1.0
@@ -159,24 +160,35 @@ TEST_CASE("Fit: a, b, c of a heterogeneous membrane recovered from the program's
   }
 
   SECTION("1% noise: recovered within the reported standard errors") {
+    // Six noise realisations: the standard errors must describe the scatter of the estimates,
+    // about two thirds within one of them and none beyond three.
     const auto path = read_csv(dir.path / "truth" / "path.csv");
     double rmax = 0;
     for (std::size_t i = 1; i < path.size(); ++i) rmax = std::max(rmax, std::abs(std::stod(path[i][6])));
     std::mt19937_64 rng(2026);
     std::normal_distribution<double> noise(0.0, 0.01 * rmax);
-    std::string csv = "lambda,reaction\n";
-    for (std::size_t i = 2; i < path.size(); ++i)  // from step 1 on: lambda = 0 carries no information
-      csv += path[i][1] + "," + std::to_string(std::stod(path[i][6]) + noise(rng)) + "\n";
-    const auto target = dir.write("noisy.csv", csv);
-    REQUIRE(app::fit({.scene_file = start.string(), .target_file = target.string(),
-                      .out_dir = (dir.path / "noisy").string(), .quiet = true}) == 0);
-    const auto values = fitted(dir.path / "noisy", params);
-    for (int j = 0; j < 3; ++j) {
-      INFO(params[j] << " fitted " << values[j][0] << " +- " << values[j][1] << " (truth " << truth[j] << ")");
-      CHECK(values[j][1] > 0);
-      CHECK(values[j][1] < 0.5 * truth[j]);  // the curve identifies it
-      CHECK(std::abs(values[j][0] - truth[j]) <= values[j][1]);
+    int within = 0, count = 0;
+    for (int realisation = 0; realisation < 6; ++realisation) {
+      std::string csv = "lambda,reaction\n";
+      for (std::size_t i = 2; i < path.size(); ++i)  // from step 1 on: lambda = 0 carries no information
+        csv += path[i][1] + "," + std::to_string(std::stod(path[i][6]) + noise(rng)) + "\n";
+      const auto target = dir.write("noisy.csv", csv);
+      const auto out = dir.path / ("noisy-" + std::to_string(realisation));
+      REQUIRE(app::fit({.scene_file = start.string(), .target_file = target.string(), .out_dir = out.string(),
+                        .quiet = true}) == 0);
+      const auto values = fitted(out, params);
+      for (int j = 0; j < 3; ++j) {
+        const double z = (values[j][0] - truth[j]) / values[j][1];
+        INFO("realisation " << realisation << ": " << params[j] << " fitted " << values[j][0] << " +- " << values[j][1]
+                            << " (truth " << truth[j] << ", " << z << " standard errors off)");
+        CHECK(values[j][1] > 0);
+        CHECK(values[j][1] < 0.2 * truth[j]);  // the curve identifies it
+        CHECK(std::abs(z) <= 3);
+        within += std::abs(z) <= 1, ++count;
+      }
     }
+    INFO(within << " of " << count << " estimates within one standard error");
+    CHECK(within >= count / 2);
   }
 }
 

@@ -76,7 +76,7 @@ struct Result {
   std::string err;
 };
 
-Result lagrain(const fs::path& dir, const std::string& args) {
+Result run_lagrain(const fs::path& dir, const std::string& args) {
   const std::string cmd = "cd '" + dir.string() + "' && '" LAGRAIN_BINARY "' " + args + " >out.txt 2>err.txt </dev/null";
   const int raw = std::system(cmd.c_str());
   return {WIFEXITED(raw) ? WEXITSTATUS(raw) : -1, read(dir / "err.txt")};
@@ -95,7 +95,7 @@ TEST_CASE("Sweep: product of values, one run folder each, sweep.csv, chart and r
   dir.write("t.toml", sheared);
   const std::string args = "sweep t.toml --set interactions.c=0.25,0.75 --set interactions.scatter.seed=1..3 --out s "
                            "--jobs 2 --chart peak_reaction:interactions.scatter.seed";
-  REQUIRE(lagrain(dir.path, args).status == 0);
+  REQUIRE(run_lagrain(dir.path, args).status == 0);
   const auto rows = read_csv(dir.path / "s" / "sweep.csv");
   REQUIRE(rows.size() == 7);
   const auto& h = rows[0];
@@ -144,7 +144,7 @@ TEST_CASE("Sweep: product of values, one run folder each, sweep.csv, chart and r
   std::ofstream(dir.path / "s" / "sweep.csv") << csv;
   fs::remove_all(dir.path / "s" / dropped);
   const auto kept = fs::last_write_time(dir.path / "s" / rows[1][0] / "path.csv");
-  REQUIRE(lagrain(dir.path, args + " --resume").status == 0);
+  REQUIRE(run_lagrain(dir.path, args + " --resume").status == 0);
   CHECK(fs::last_write_time(dir.path / "s" / rows[1][0] / "path.csv") == kept);
   CHECK(fs::exists(dir.path / "s" / dropped / "path.csv"));
   const auto again = read_csv(dir.path / "s" / "sweep.csv");
@@ -157,7 +157,7 @@ TEST_CASE("Sweep: a bad key, value, range or chart is one line and exit 2, nothi
   testing::TempDir dir;
   dir.write("t.toml", sheared);
   const auto refused = [&](const std::string& set, const std::string& word) {
-    const auto r = lagrain(dir.path, "sweep t.toml " + set + " --out s");
+    const auto r = run_lagrain(dir.path, "sweep t.toml " + set + " --out s");
     INFO(set << " -> " << r.err);
     CHECK(r.status == 2);
     CHECK(std::count(r.err.begin(), r.err.end(), '\n') == 1);

@@ -96,6 +96,20 @@ scene::Scene with_constants(scene::Scene scene, const std::vector<std::string>& 
 
 namespace lagrain::app {
 
+// sweep_results.cpp: the result columns of sweep.csv (after run and the parameters), the cells of one
+// finished run read back from its folder (child exit status, wall seconds), and the chart.
+extern const std::vector<std::string> sweep_columns;
+std::vector<std::string> sweep_results(const std::filesystem::path& dir, int status, double seconds);
+struct SweepPoint {
+  std::string curve;  // legend: the other parameters' values
+  double x = 0;
+  std::string y;      // the sweep.csv cell (empty: no value)
+};
+void sweep_chart(const std::filesystem::path& file, const std::string& title, const std::string& xlabel,
+                 const std::string& ylabel, const std::vector<SweepPoint>& points);
+// Cells of a CSV line (a trailing separator gives a last empty cell).
+std::vector<std::string> split_cells(const std::string& line, char sep);
+
 // Input the user must fix (a bad --set, --chart, --target, ...): reported as one line, exit 2.
 struct InvalidInput : std::runtime_error {
   using std::runtime_error::runtime_error;

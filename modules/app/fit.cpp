@@ -11,7 +11,6 @@ module;
 #include <exception>
 #include <filesystem>
 #include <fstream>
-#include <sstream>
 #include <string>
 #include <vector>
 #include <fmt/format.h>
@@ -42,9 +41,7 @@ Target read_target(const std::string& file) {
   for (int n = 1; std::getline(in, line); ++n) {
     if (!line.empty() && line.back() == '\r') line.pop_back();
     if (line.empty() || line[0] == '#') continue;
-    std::vector<std::string> cells;
-    std::stringstream ss(line);
-    for (std::string c; std::getline(ss, c, ',');) cells.push_back(c);
+    const auto cells = split_cells(line, ',');
     const auto numeric = [](const std::string& c, double& v) {
       char* end = nullptr;
       v = std::strtod(c.c_str(), &end);
@@ -194,6 +191,7 @@ int fit(const FitOptions& o) {
   // threads only add a barrier per colour of pairs and stall whenever other work shares the cores.
   const int threads = omp_get_max_threads();
   omp_set_num_threads(1);
+  FLAGS_minloglevel = 3;  // glog: a failed evaluation is our one-line error below, not Ceres' log line
   ceres::Solve(options, &problem, &summary);
   for (std::size_t j = 0; j < n; ++j) p[j] = std::exp(q[j]);
 

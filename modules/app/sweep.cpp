@@ -29,7 +29,6 @@ module;
 module lagrain.app;
 import lagrain.scene;
 import lagrain.output;
-import lagrain.render;
 
 namespace fs = std::filesystem;
 
@@ -39,23 +38,10 @@ namespace {
 
 using Clock = std::chrono::steady_clock;
 
-// The result columns of sweep.csv after the parameters (and the names --chart accepts for Y).
-const std::vector<std::string> result_columns{"reached_end", "final_lambda", "peak_reaction", "peak_lambda",
-                                              "first_failure_lambda", "failures", "band_angle", "band_width",
-                                              "critical_points", "seconds"};
-
 struct Combination {
   std::string name;                  // folder name under DIR
   std::vector<std::string> values;   // one per --set key, as given
 };
-
-std::vector<std::string> split(const std::string& s, char sep) {
-  std::vector<std::string> out;
-  std::stringstream in(s);
-  for (std::string part; std::getline(in, part, sep);) out.push_back(part);
-  if (!s.empty() && s.back() == sep) out.emplace_back();
-  return out;
-}
 
 // "V1,V2,..." or an integer range "A..B" (inclusive, either direction).
 std::vector<std::string> expand_values(const std::string& key, const std::string& list) {
@@ -72,7 +58,7 @@ std::vector<std::string> expand_values(const std::string& key, const std::string
     }
     return out;
   }
-  auto out = split(list, ',');
+  auto out = split_cells(list, ',');
   for (const auto& v : out)
     if (v.empty()) throw InvalidInput(fmt::format("--set {}={}: an empty value", key, list));
   return out;
@@ -92,7 +78,7 @@ toml::table value_table(const std::string& v) {
 
 // The template with KEY (dotted: a.b.c, tables created as needed) set to V.
 void set_key(toml::table& root, const std::string& key, const std::string& value) {
-  const auto parts = split(key, '.');
+  const auto parts = split_cells(key, '.');
   toml::table* t = &root;
   for (std::size_t k = 0; k + 1 < parts.size(); ++k) {
     if (parts[k].empty()) throw InvalidInput(fmt::format("--set {}: an empty key component", key));
@@ -139,40 +125,6 @@ std::vector<Combination> combinations(const std::vector<std::string>& keys,
   }
   for (auto& c : out) c.name = folder_name(keys, c.values);
   return out;
-}
-
-// What sweep.csv says of one finished run, read back from its folder.
-std::vector<std::string> run_results(const fs::path& dir, int status, double seconds) {
-  double final_lambda = NAN, peak = NAN, peak_lambda = NAN, first_failure = NAN, band_angle = NAN, band_width = NAN;
-  int failures = 0, critical = 0;
-  std::ifstream path(dir / "path.csv");
-  std::string line;
-  std::getline(path, line);
-  while (std::getline(path, line)) {
-    const auto c = split(line, ',');
-    if (c.size() < 11) continue;
-    const double lambda = std::stod(c[1]), reaction = std::stod(c[6]);
-    final_lambda = lambda;
-    if (!(std::abs(reaction) <= std::abs(peak))) peak = reaction, peak_lambda = lambda;
-    critical += c[10] == "limit" || c[10] == "bifurcation";
-  }
-  std::ifstream broken(dir / "model" / "broken.csv");
-  std::getline(broken, line);
-  while (std::getline(broken, line)) {
-    const auto c = split(line, ',');
-    if (c.size() < 3) continue;
-    ++failures;
-    first_failure = std::fmin(first_failure, std::stod(c[2]));
-  }
-  std::ifstream summary(dir / "summary.txt");
-  while (std::getline(summary, line)) {
-    std::sscanf(line.c_str(), " band orientation %lf", &band_angle);
-    std::sscanf(line.c_str(), " band width %lf", &band_width);
-  }
-  const auto num = [](double v) { return std::isfinite(v) ? output::number(v) : std::string(""); };
-  return {status == 0 ? "1" : "0", num(final_lambda), num(peak), num(peak_lambda), num(first_failure),
-          std::to_string(failures), num(band_angle), num(band_width), std::to_string(critical),
-          fmt::format("{:.3f}", seconds)};
 }
 
 int default_jobs() {
@@ -233,10 +185,10 @@ int sweep(const SweepOptions& o) {
     if (!o.chart.empty()) {
       const auto colon = o.chart.find(':');
       chart_y = o.chart.substr(0, colon), chart_x = colon == std::string::npos ? "" : o.chart.substr(colon + 1);
-      if (std::find(result_columns.begin(), result_columns.end(), chart_y) == result_columns.end() ||
+      if (std::find(sweep_columns.begin(), sweep_columns.end(), chart_y) == sweep_columns.end() ||
           std::find(keys.begin(), keys.end(), chart_x) == keys.end())
         throw InvalidInput(fmt::format("--chart {}: expected Y:X, Y one of the sweep.csv columns {} and X a --set key",
-                                       o.chart, fmt::join(result_columns, ", ")));
+                                       o.chart, fmt::join(sweep_columns, ", ")));
     }
     try {
       base = toml::parse_file(o.template_file);
@@ -280,7 +232,7 @@ int sweep(const SweepOptions& o) {
   // 2. Earlier results (--resume): rows of runs of the same combination are kept and not run again.
   std::vector<std::string> header{"run"};
   header.insert(header.end(), keys.begin(), keys.end());
-  header.insert(header.end(), result_columns.begin(), result_columns.end());
+  header.insert(header.end(), sweep_columns.begin(), sweep_columns.end());
   const std::string header_line = fmt::format("{}", fmt::join(header, ","));
   std::map<std::string, std::string> rows;  // run name -> its row
   try {
@@ -350,7 +302,7 @@ int sweep(const SweepOptions& o) {
       const auto& c = runs[r];
       std::vector<std::string> row{c.name};
       row.insert(row.end(), c.values.begin(), c.values.end());
-      const auto res = run_results(dir / c.name, code, secs);
+      const auto res = sweep_results(dir / c.name, code, secs);
       row.insert(row.end(), res.begin(), res.end());
       rows[c.name] = fmt::format("{}", fmt::join(row, ","));
       write_csv();
@@ -374,34 +326,21 @@ int sweep(const SweepOptions& o) {
   // 4. The chart: Y against X, one curve per combination of the other parameters.
   if (!chart_y.empty()) {
     const std::size_t xk = std::find(keys.begin(), keys.end(), chart_x) - keys.begin();
-    const std::size_t yc = 1 + keys.size() + (std::find(result_columns.begin(), result_columns.end(), chart_y) - result_columns.begin());
-    std::map<std::string, render::Series> curves;
+    const std::size_t yc = 1 + keys.size() + (std::find(sweep_columns.begin(), sweep_columns.end(), chart_y) - sweep_columns.begin());
+    std::vector<SweepPoint> points;
     for (const auto& c : runs) {
       if (!rows.count(c.name)) continue;
-      const auto cells = split(rows[c.name], ',');
       std::string others;
       for (std::size_t k = 0; k < keys.size(); ++k)
         if (k != xk) others += fmt::format("{}{} = {}", others.empty() ? "" : ", ", keys[k], c.values[k]);
-      auto& s = curves[others];
-      s.name = others;
       const std::size_t pos = std::find(values[xk].begin(), values[xk].end(), c.values[xk]) - values[xk].begin();
       char* end = nullptr;
       const double x = std::strtod(c.values[xk].c_str(), &end);
-      s.x.push_back(end && *end == 0 ? x : double(pos));
-      s.y.push_back(cells[yc].empty() ? NAN : std::stod(cells[yc]));
-      s.markers = true;
-    }
-    render::Chart chart{.title = fmt::format("{} against {} ({})", chart_y, chart_x, fs::path(o.template_file).filename().string()),
-                        .xlabel = chart_x, .ylabel = chart_y, .series = {}};
-    const std::array<std::array<std::uint8_t, 3>, 6> colours{{{31, 119, 180}, {214, 39, 40}, {44, 160, 44},
-                                                             {148, 103, 189}, {255, 127, 14}, {23, 190, 207}}};
-    for (auto& [_, s] : curves) {
-      s.color = colours[chart.series.size() % colours.size()];
-      chart.series.push_back(std::move(s));
+      points.push_back({others, end && *end == 0 ? x : double(pos), split_cells(rows[c.name], ',')[yc]});
     }
     try {
-      render::Renderer renderer(1280, 720);
-      render::write_png(dir / "sweep.png", renderer.chart(chart));
+      sweep_chart(dir / "sweep.png", fmt::format("{} against {} ({})", chart_y, chart_x, fs::path(o.template_file).filename().string()),
+                  chart_x, chart_y, points);
     } catch (const std::exception& e) {
       error_line(e.what());
       return 1;
