@@ -190,6 +190,8 @@ int sweep(const SweepOptions& o) {
         throw InvalidInput(fmt::format("--chart {}: expected Y:X, Y one of the sweep.csv columns {} and X a --set key",
                                        o.chart, fmt::join(sweep_columns, ", ")));
     }
+    std::error_code ec;
+    if (!fs::is_regular_file(o.template_file, ec)) throw InvalidInput(fmt::format("{}: no such file", o.template_file));
     try {
       base = toml::parse_file(o.template_file);
     } catch (const toml::parse_error& e) {
