@@ -136,17 +136,26 @@ TEST_CASE("Sweep: product of values, one run folder each, sweep.csv, chart and r
   const auto chart = render::read_png(dir.path / "s" / "sweep.png");
   CHECK(chart.width == 1280);
 
-  // A killed sweep: one row missing (and its folder gone). --resume runs that one only.
+  // A killed sweep: two rows missing, one run's folder gone, the other's left as a killed run
+  // leaves it (its checkpoint.bin). --resume runs the first again and takes the second up from its
+  // checkpoint (the same bytes as a whole run); the others are not touched.
   std::string csv = read(dir.path / "s" / "sweep.csv");
-  const std::string dropped = rows[4][0];
-  const auto line_start = csv.find("\n" + dropped + ",");
-  csv.erase(line_start, csv.find('\n', line_start + 1) - line_start);
+  for (const int r : {4, 2}) {
+    const auto line_start = csv.find("\n" + rows[r][0] + ",");
+    csv.erase(line_start, csv.find('\n', line_start + 1) - line_start);
+  }
   std::ofstream(dir.path / "s" / "sweep.csv") << csv;
-  fs::remove_all(dir.path / "s" / dropped);
+  fs::remove_all(dir.path / "s" / rows[4][0]);
+  const fs::path taken_up = dir.path / "s" / rows[2][0];
+  REQUIRE(fs::exists(taken_up / "checkpoint.bin"));
+  const std::string path_before = read(taken_up / "path.csv");
   const auto kept = fs::last_write_time(dir.path / "s" / rows[1][0] / "path.csv");
   REQUIRE(run_lagrain(dir.path, args + " --resume").status == 0);
   CHECK(fs::last_write_time(dir.path / "s" / rows[1][0] / "path.csv") == kept);
-  CHECK(fs::exists(dir.path / "s" / dropped / "path.csv"));
+  CHECK(fs::exists(dir.path / "s" / rows[4][0] / "path.csv"));
+  CHECK(read(taken_up / "path.csv") == path_before);
+  const std::string log = read(dir.path / "s" / "logs" / (rows[2][0] + ".log"));  // appended to when taken up
+  CHECK(log.find("reached lambda_end") != log.rfind("reached lambda_end"));
   const auto again = read_csv(dir.path / "s" / "sweep.csv");
   REQUIRE(again.size() == rows.size());
   for (std::size_t r = 0; r < rows.size(); ++r)  // the same rows in the same order, timings aside

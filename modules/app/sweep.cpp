@@ -6,6 +6,7 @@ module;
 #include <fcntl.h>
 #include <sched.h>
 #include <signal.h>
+#include <sys/prctl.h>
 #include <sys/wait.h>
 #include <unistd.h>
 #include <algorithm>
@@ -133,9 +134,11 @@ int default_jobs() {
   return std::max(1L, sysconf(_SC_NPROCESSORS_ONLN));
 }
 
-// `program run SCENE --out DIR`, one thread, stdout and stderr into LOG; returns the child's pid.
+// `program run SCENE --out DIR [--resume]`, one thread, stdout and stderr into LOG; returns the
+// child's pid. The child dies with the sweep (a killed sweep leaves no run going on unseen).
 // Everything the child needs is prepared before fork: after it, only async-signal-safe calls.
-pid_t launch(const std::string& program, const fs::path& scene_file, const fs::path& dir, const fs::path& log) {
+pid_t launch(const std::string& program, const fs::path& scene_file, const fs::path& dir, const fs::path& log,
+             bool resume) {
   std::vector<std::string> env{"OMP_NUM_THREADS=1", "OPENBLAS_NUM_THREADS=1"};
   for (char** e = environ; *e; ++e)
     if (std::strncmp(*e, "OMP_NUM_THREADS=", 16) != 0 && std::strncmp(*e, "OPENBLAS_NUM_THREADS=", 21) != 0)
@@ -143,13 +146,15 @@ pid_t launch(const std::string& program, const fs::path& scene_file, const fs::p
   std::vector<char*> envp;
   for (auto& e : env) envp.push_back(e.data());
   envp.push_back(nullptr);
-  std::string s = scene_file.string(), d = dir.string(), prog = program, cmd = "run", out = "--out";
-  char* argv[] = {prog.data(), cmd.data(), s.data(), out.data(), d.data(), nullptr};
-  const int fd = open(log.c_str(), O_WRONLY | O_CREAT | O_TRUNC | O_CLOEXEC, 0644);
+  std::string s = scene_file.string(), d = dir.string(), prog = program, cmd = "run", out = "--out", res = "--resume";
+  char* argv[] = {prog.data(), cmd.data(), s.data(), out.data(), d.data(), resume ? res.data() : nullptr, nullptr};
+  const int fd = open(log.c_str(), O_WRONLY | O_CREAT | O_CLOEXEC | (resume ? O_APPEND : O_TRUNC), 0644);
   if (fd < 0) return -1;
   std::fflush(nullptr);  // nothing buffered is written twice
+  const pid_t parent = getpid();
   const pid_t pid = fork();
   if (pid == 0) {
+    if (prctl(PR_SET_PDEATHSIG, SIGKILL) != 0 || getppid() != parent) _exit(127);
     dup2(fd, STDOUT_FILENO), dup2(fd, STDERR_FILENO);
     execve(prog.c_str(), argv, envp.data());
     _exit(127);
@@ -279,13 +284,18 @@ int sweep(const SweepOptions& o) {
   sa.sa_handler = on_sweep_sigint;
   sigaction(SIGINT, &sa, &old_sa);
   std::size_t next = 0;
+  std::vector<char> resumed(runs.size(), 0);  // 1: run with --resume, 2: that failed, run afresh
   try {
     while (next < pending.size() || !running.empty()) {
       while (!sweep_interrupted && next < pending.size() && static_cast<int>(running.size()) < jobs) {
-        const auto& c = runs[pending[next++]];
-        const pid_t pid = launch(o.program, dir / "scenes" / (c.name + ".toml"), dir / c.name, dir / "logs" / (c.name + ".log"));
+        const std::size_t r = pending[next++];
+        const auto& c = runs[r];
+        // A run killed with the sweep goes on from its checkpoint (the same bytes as a whole run).
+        if (o.resume && !resumed[r] && fs::exists(dir / c.name / "checkpoint.bin")) resumed[r] = 1;
+        const pid_t pid = launch(o.program, dir / "scenes" / (c.name + ".toml"), dir / c.name,
+                                 dir / "logs" / (c.name + ".log"), resumed[r] == 1);
         if (pid < 0) throw std::runtime_error("sweep: cannot start a child process");
-        running[pid] = {&c - runs.data(), Clock::now()};
+        running[pid] = {r, Clock::now()};
       }
       if (running.empty()) break;
       int status = 0;
@@ -301,6 +311,11 @@ int sweep(const SweepOptions& o) {
       const double secs = std::chrono::duration<double>(Clock::now() - started).count();
       const int code = WIFEXITED(status) ? WEXITSTATUS(status) : 128 + WTERMSIG(status);
       if (sweep_interrupted && code != 0) continue;  // stopped by Ctrl-C: run again on --resume
+      if (code == 2 && resumed[r] == 1) {  // its folder could not be taken up: from the start
+        resumed[r] = 2;
+        pending.push_back(r);
+        continue;
+      }
       const auto& c = runs[r];
       std::vector<std::string> row{c.name};
       row.insert(row.end(), c.values.begin(), c.values.end());
