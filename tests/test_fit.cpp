@@ -94,13 +94,14 @@ std::vector<std::array<double, 2>> fitted(const fs::path& dir, const std::vector
 }  // namespace
 
 TEST_CASE("Fit: dR/dp equals central finite differences of whole runs", "[fit]") {
+  // p: a, b, c and the scatter amplitude (each pair's constant is p_f (1 + amplitude x_f)).
   // Load control: every run steps through the same lambdas whatever the constants, so whole runs
   // at p +- h compare step by step.
   testing::TempDir dir;
   const auto file = dir.write("m.toml", scene_text(1.3, 0.07, 0.45, "method = \"newton\"\nmax_steps = 100"));
   const auto sc = scene::load_scene(file);
-  const std::vector<std::string> params{"a", "b", "c"};
-  const std::vector<double> p{1.3, 0.07, 0.45};
+  const std::vector<std::string> params{"a", "b", "c", "amplitude"};
+  const std::vector<double> p{1.3, 0.07, 0.45, 0.5};
   const auto base = testing::trace_all(assembly::build_model(sc), sc.path);
   REQUIRE(base.summary.ok());
   std::vector<double> lambdas;

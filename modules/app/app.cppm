@@ -68,7 +68,7 @@ int sweep(const SweepOptions& options);
 struct FitOptions {
   std::string scene_file;
   std::string target_file;             // CSV with columns lambda and reaction (a header names them)
-  std::vector<std::string> params{"a", "b", "c"};
+  std::vector<std::string> params{"a", "b", "c"};  // any of a, b, c and amplitude (of the scatter)
   std::string out_dir;
   int max_iterations = 100;            // Levenberg-Marquardt iterations at most
   bool quiet = false;                  // no summary line on stdout
@@ -88,9 +88,11 @@ struct ModelCurve {
 };
 ModelCurve model_curve(const scene::Scene& scene, const std::vector<std::string>& params,
                        const std::vector<double>& values, const std::vector<double>& lambdas);
-// The scene with its default constants params[j] set to values[j] (throws InvalidInput for a name
-// other than a, b, c).
+// The scene with its default constants params[j] set to values[j], and the scene's values of them
+// (both throw InvalidInput for a name other than a, b, c and amplitude, the [interactions.scatter]
+// amplitude, or for amplitude when nothing is scattered).
 scene::Scene with_constants(scene::Scene scene, const std::vector<std::string>& params, const std::vector<double>& values);
+std::vector<double> constants_of(scene::Scene scene, const std::vector<std::string>& params);
 
 }  // namespace lagrain::app
 

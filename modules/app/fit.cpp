@@ -151,11 +151,7 @@ int fit(const FitOptions& o) {
     for (std::size_t j = 0; j < o.params.size(); ++j)
       for (std::size_t k = 0; k < j; ++k)
         if (o.params[j] == o.params[k]) throw InvalidInput(fmt::format("--params: '{}' twice", o.params[j]));
-    for (const auto& name : o.params) {
-      if (name != "a" && name != "b" && name != "c")
-        throw InvalidInput(fmt::format("--params: unknown parameter '{}' (a, b or c)", name));
-      p.push_back(name == "a" ? sc.interactions.a : name == "b" ? sc.interactions.b : sc.interactions.c);
-    }
+    p = constants_of(sc, o.params);
     for (std::size_t j = 0; j < p.size(); ++j)
       if (!(p[j] > 0))
         throw InvalidInput(fmt::format("{}: fit: the starting value of {} is {} (it must be > 0)", o.scene_file, o.params[j], p[j]));

@@ -1,7 +1,8 @@
 // The model curve of `lagrain fit`: a scene's reaction at given lambdas as a function of its default
 // constants, with exact sensitivities. The pair law is linear in a, b, c, so the residual and the
 // reaction are r = sum_j p_j r_j and R = sum_j p_j R_j with r_j, R_j those of the same membrane with
-// unit constant j (its scatter factors) and the others zero; at an equilibrium (u_f, lambda) the
+// unit constant j (its scatter factors) and the others zero. A pair's constant is p_f (1 + A x_f),
+// linear in the scatter amplitude A too: its r_A, R_A are those of the constants p_f x_f; at an equilibrium (u_f, lambda) the
 // tangent system K_ff du_f/dp_j = -r_j gives dR/dp_j = R_j + (K_fp ubar + f_f) . du_f/dp_j, computed
 // with one more solve: K_ff w = K_fp ubar + f_f, dR/dp_j = R_j - w . r_j (K_ff is symmetric).
 module;
@@ -27,7 +28,12 @@ double& constant(scene::InteractionOptions& in, const std::string& name) {
   if (name == "a") return in.a;
   if (name == "b") return in.b;
   if (name == "c") return in.c;
-  throw InvalidInput(fmt::format("--params: unknown parameter '{}' (a, b or c)", name));
+  if (name == "amplitude") {
+    if (!in.scatter.a && !in.scatter.b && !in.scatter.c)
+      throw InvalidInput("--params amplitude: the scene scatters no constant ([interactions.scatter] fields)");
+    return in.scatter.amplitude;
+  }
+  throw InvalidInput(fmt::format("--params: unknown parameter '{}' (a, b, c or amplitude)", name));
 }
 
 double& constant(energies::PairConstants& k, const std::string& name) {
@@ -64,6 +70,12 @@ scene::Scene with_constants(scene::Scene sc, const std::vector<std::string>& par
   return sc;
 }
 
+std::vector<double> constants_of(scene::Scene sc, const std::vector<std::string>& params) {
+  std::vector<double> out;
+  for (const auto& name : params) out.push_back(constant(sc.interactions, name));
+  return out;
+}
+
 ModelCurve model_curve(const scene::Scene& base, const std::vector<std::string>& params,
                        const std::vector<double>& values, const std::vector<double>& lambdas) {
   ModelCurve out;
@@ -93,10 +105,19 @@ ModelCurve model_curve(const scene::Scene& base, const std::vector<std::string>&
     // 2. The unit models r_j, R_j: the same membrane and split, constant j alone, no loads.
     std::vector<assembly::Model> units(params.size(), model);
     std::vector<std::unique_ptr<assembly::Assembler>> unit_as;
+    scene::InteractionOptions defaults = sc.interactions;
+    const double amplitude = defaults.scatter.amplitude;
     for (std::size_t j = 0; j < params.size(); ++j) {
       for (std::size_t p = 0; p < model.pairs.size(); ++p) {
-        units[j].constants[p] = {0, 0, 0};
-        constant(units[j].constants[p], params[j]) = constant(unit.constants[p], params[j]);
+        auto& k = units[j].constants[p];
+        if (params[j] != "amplitude") {
+          k = {0, 0, 0};
+          constant(k, params[j]) = constant(unit.constants[p], params[j]);
+          continue;
+        }
+        // x_f = (F_f - 1) / A from the factor F_f = 1 + A x_f (0 for a constant not scattered).
+        for (const char* f : {"a", "b", "c"})
+          constant(k, f) = constant(defaults, f) * (constant(unit.constants[p], f) - 1) / amplitude;
       }
       std::fill(units[j].load.begin(), units[j].load.end(), 0.0);
       unit_as.push_back(std::make_unique<assembly::Assembler>(units[j]));
