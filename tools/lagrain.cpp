@@ -59,7 +59,7 @@ int main(int argc, char** argv) {
   fit->add_option("scene", fit_options.scene_file, "scene file (TOML); its constants are the starting values")->required();
   fit->add_option("--target", fit_options.target_file, "CSV lambda,reaction (a header naming the columns is allowed)")
       ->required();
-  fit->add_option("--params", fit_options.params, "constants to fit, of a, b, c")->delimiter(',')->capture_default_str();
+  fit->add_option("--params", fit_options.params, "constants to fit: any of a, b, c and amplitude (of [interactions.scatter])")->delimiter(',')->capture_default_str();
   fit->add_option("--out", fit_options.out_dir, "folder for fit.csv, fit.txt and fit.png")->required();
   fit->add_option("--max-iterations", fit_options.max_iterations, "Levenberg-Marquardt iterations at most")
       ->capture_default_str()->check(CLI::PositiveNumber);
