@@ -219,7 +219,6 @@ int sweep(const SweepOptions& o) {
   std::vector<std::string> texts;
   for (const auto& c : runs) {
     toml::table t = base;
-    std::string assigned;
     try {
       for (std::size_t k = 0; k < keys.size(); ++k) set_key(t, keys[k], c.values[k]);
       std::ostringstream text;
