@@ -34,6 +34,7 @@ find_package(tomlplusplus REQUIRED)
 find_package(CLI11 REQUIRED)
 find_package(Catch2 REQUIRED)
 pkg_check_modules(osmesa REQUIRED IMPORTED_TARGET osmesa)
+pkg_check_modules(cairo REQUIRED IMPORTED_TARGET cairo cairo-svg cairo-pdf cairo-ft freetype2)
 # SuiteSparse 5 ships no CMake config.
 find_path(CHOLMOD_INCLUDE_DIR cholmod.h PATH_SUFFIXES suitesparse REQUIRED)
 find_library(CHOLMOD_LIBRARY cholmod REQUIRED)
@@ -51,6 +52,10 @@ target_sources(lagrain_core PUBLIC FILE_SET CXX_MODULES BASE_DIRS modules FILES
   modules/continuation/continuation.cppm
   modules/output/output.cppm
   modules/render/render.cppm
+  modules/render/canvas.cppm
+  modules/render/text.cppm
+  modules/render/gl.cppm
+  modules/render/files.cppm
   modules/app/app.cppm
 )
 # Module implementation units (module lagrain.X;) beside their interfaces.
@@ -58,7 +63,7 @@ file(GLOB LAGRAIN_IMPL CONFIGURE_DEPENDS modules/*/*.cpp)
 target_sources(lagrain_core PRIVATE ${LAGRAIN_IMPL})
 target_include_directories(lagrain_core PRIVATE ${CHOLMOD_INCLUDE_DIR})
 target_link_libraries(lagrain_core PUBLIC
-  Eigen3::Eigen OpenMP::OpenMP_CXX fmt::fmt PNG::PNG tomlplusplus::tomlplusplus PkgConfig::osmesa
+  Eigen3::Eigen OpenMP::OpenMP_CXX fmt::fmt PNG::PNG tomlplusplus::tomlplusplus PkgConfig::osmesa PkgConfig::cairo
   ${CHOLMOD_LIBRARY} ${SUITESPARSECONFIG_LIBRARY})
 target_compile_options(lagrain_core PRIVATE -Wall -Wextra)
 

@@ -217,7 +217,14 @@ TEST_CASE("TheSameSceneRunTwiceGivesByteIdenticalFramesPathAndStates") {
       CHECK(bytes(dir / "a" / sub / f) == bytes(dir / "b" / sub / f));
     }
   }
-  for (const char* chart : {"path.png", "energy.png"}) CHECK(bytes(dir / "a" / chart) == bytes(dir / "b" / chart));
+  // Every chart in each of its formats (the PDF's dates are fixed, the SVG's ids count from 1).
+  for (const char* chart : {"path", "energy"})
+    for (const char* format : {".png", ".svg", ".pdf"}) {
+      const std::string file = std::string(chart) + format;
+      INFO(file);
+      REQUIRE(fs::exists(dir / "a" / file));
+      CHECK(bytes(dir / "a" / file) == bytes(dir / "b" / file));
+    }
 }
 
 TEST_CASE("TheGalleryCollectsEachScenesPicturesAndIsDeterministic") {
@@ -231,15 +238,17 @@ TEST_CASE("TheGalleryCollectsEachScenesPicturesAndIsDeterministic") {
   REQUIRE(app::gallery(scenes.string(), work.string()) == 0);
 
   const fs::path images = scenes / "images";
-  REQUIRE(names(images) == std::vector<std::string>{"block-anim.png", "block-path.png", "block.png", "half-ring-anim.png",
-                                                    "half-ring-path.png", "half-ring.png"});
+  REQUIRE(names(images) == std::vector<std::string>{"block-anim.png", "block-path.pdf", "block-path.png", "block-path.svg",
+                                                    "block.png", "half-ring-anim.png", "half-ring-path.pdf",
+                                                    "half-ring-path.png", "half-ring-path.svg", "half-ring.png"});
   for (const std::string name : {"block", "half-ring"}) {
     INFO(name);
     const fs::path run = work / name;
     const auto steps = path_steps(run);
     // The still is the last frame, the chart the run's path.png, byte for byte.
     CHECK(bytes(images / (name + ".png")) == bytes(run / "frames" / (output::step_name(steps.back()) + ".png")));
-    CHECK(bytes(images / (name + "-path.png")) == bytes(run / "path.png"));
+    for (const char* format : {".png", ".svg", ".pdf"})
+      CHECK(bytes(images / (name + "-path" + format)) == bytes(run / (std::string("path") + format)));
     // The animation: every step (fewer than 40 here), at half size, first frame readable by any PNG reader.
     const std::string anim = bytes(images / (name + "-anim.png"));
     CHECK(apng_frames(anim) == steps.size());

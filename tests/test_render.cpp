@@ -242,15 +242,20 @@ TEST_CASE("ChartDrawsSeriesInThePlotArea", "[render]") {
 
 TEST_CASE("NanSplitsAChartLine", "[render]") {
   Renderer renderer(320, 240);
+  // Ink of the plot area (grid lines, light grey, do not count): two of the four segments go.
   auto inked = [&](double middle) {
     const Chart chart{"", "", "", {Series{"", {0, 1, 2, 3, 4}, {0, 1, middle, 1, 0}}}};
     const Image image = renderer.chart(chart);
-    std::size_t black = 0;
-    for (std::size_t i = 0; i < image.rgb.size(); i += 3) black += image.rgb[i] < 60;
-    return black;
+    const Rect plot = chart_layout(chart, 320, 240).plot;
+    double ink = 0;
+    for (int y = int(plot.y0) + 2; y < int(plot.y1) - 2; ++y)
+      for (int x = int(plot.x0) + 2; x < int(plot.x1) - 2; ++x) ink += std::max(0, 200 - int(pixel(image, x, y)[0]));
+    return ink;
   };
-  const std::size_t whole = inked(1.0), split = inked(std::nan(""));
-  CHECK(split < whole - 100);  // two of the four segments are gone
+  const double whole = inked(0.5), split = inked(std::nan(""));  // 0.5: the middle segments off the axes
+  CHECK(whole > 1000);
+  CHECK(split < 0.75 * whole);
+  CHECK(split > 0.25 * whole);
 }
 
 TEST_CASE("LogChartSkipsNonPositiveValues", "[render]") {

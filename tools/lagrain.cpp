@@ -1,5 +1,5 @@
 // lagrain — the command line.
-//   lagrain run SCENE.toml --out DIR [--no-frames]   trace the equilibrium path, write DIR
+//   lagrain run SCENE.toml --out DIR [--no-frames] [--vtk]   trace the equilibrium path, write DIR
 //   lagrain bench                                     timings per Newton iteration (see README)
 //   lagrain gallery [--dir gallery] [--work out/gallery]   run every gallery scene, write gallery/images
 //   lagrain work-precision [--scene S] [--out DIR]    seconds against error of each method
@@ -25,8 +25,9 @@ int main(int argc, char** argv) {
   run->add_option("scene", scene_file, "scene file (TOML)")->required();
   run->add_option("--out", out_dir, "run folder to write")->required();
   run->add_flag("--no-frames", no_frames, "do not render PNG frames");
-  bool resume = false;
+  bool resume = false, vtk = false;
   run->add_flag("--resume", resume, "go on from the last checkpoint in --out (after a kill or Ctrl-C)");
+  run->add_flag("--vtk", vtk, "also write DIR/vtk/ (VTK PolyData per step and .pvd collections, for ParaView)");
   auto* bench = cli.add_subcommand("bench", "time assembly, factorisation and solve per Newton iteration");
   app::BenchOptions bench_options;
   bench->add_option("--sizes", bench_options.sides, "square membranes of these side lengths (default 10 100 316)");
@@ -49,5 +50,5 @@ int main(int argc, char** argv) {
   if (*bench) return app::bench(bench_options);
   if (*gallery) return app::gallery(gallery_dir, work_dir);
   if (*wp) return app::work_precision(wp_scene, wp_out);
-  return app::run(scene_file, out_dir, {.frames = !no_frames, .resume = resume});
+  return app::run(scene_file, out_dir, {.frames = !no_frames, .resume = resume, .vtk = vtk});
 }

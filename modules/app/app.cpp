@@ -2,6 +2,7 @@ module;
 #include <unistd.h>
 #include <algorithm>
 #include <atomic>
+#include <cstdint>
 #include <chrono>
 #include <csignal>
 #include <cstdio>
@@ -19,7 +20,6 @@ import lagrain.assembly;
 import lagrain.linalg;
 import lagrain.continuation;
 import lagrain.output;
-import lagrain.render;
 
 namespace fs = std::filesystem;
 
@@ -103,6 +103,7 @@ int run(const std::string& scene_file, const std::string& out_dir, const RunOpti
     return 2;
   }
   const bool frames = sc.render.frames && options.frames;
+  const bool vtk = sc.output.vtk || options.vtk;
   // A resumed run must be the same scene: the folder's copy of it says.
   continuation::Checkpoint checkpoint;
   if (options.resume) {
@@ -133,8 +134,14 @@ int run(const std::string& scene_file, const std::string& out_dir, const RunOpti
                                               : output::RunWriter(out_dir, model, output::read_all(sc.file));
     std::vector<Snapshot> snapshots;
     if (options.resume) snapshots = written_steps(out_dir, model, frames);
+    std::vector<std::uint8_t> broken(model.pairs.size(), 0);  // for good, as in model/broken.csv
+    for (const auto& s : snapshots)
+      for (int p : s.broken) broken[p] = 1;
+    if (vtk) fs::create_directories(fs::path(out_dir) / "vtk");
     auto observer = [&](const continuation::Step& s) {
       writer.add(s);
+      for (int p : s.broken) broken[p] = 1;
+      if (vtk) output::write_vtk_step(out_dir, model, s.step, s.lambda, s.u, broken);
       snapshots.push_back({s.step, s.lambda, s.reaction, s.load_displacement, s.stretch, s.bend, s.slide,
                            s.negative_eigenvalues, s.event, s.broken, frames ? s.u : std::vector<double>{}});
       if (tty)
@@ -146,6 +153,12 @@ int run(const std::string& scene_file, const std::string& out_dir, const RunOpti
     const auto summary = continuation::trace(model, sc.path, observer, save, options.resume ? &checkpoint : nullptr);
     if (tty) std::fprintf(stderr, "\n");
     writer.finish(summary);
+    if (vtk) {  // every step of path.csv whose files exist (a resumed run may have started without)
+      std::vector<int> written;
+      for (const auto& s : snapshots)
+        if (fs::exists(fs::path(out_dir) / "vtk" / fmt::format("grains-{:05d}.vtp", s.step))) written.push_back(s.step);
+      output::write_vtk_collections(out_dir, written);
+    }
     if (!quiet) std::printf("%s\n", summary.brief().c_str());
     std::fflush(stdout);
     draw_run(out_dir, sc, model, snapshots, frames, tty);
@@ -280,12 +293,7 @@ int bench(const BenchOptions& o) {
     for (std::size_t k = 0; k < fit_n.size(); ++k) sxy += (fit_n[k] - mn) * (fit_t[k] - mt), sxx += (fit_n[k] - mn) * (fit_n[k] - mn);
     std::printf("fitted: seconds per iteration ~ unknowns^%.2f (the default solver, 10^4 grains and up)\n", sxy / sxx);
   }
-  // Drawing and writing a frame is the other per-step cost of a rendered run.
-  const int grains = 100000, width = 1280, height = 720, frame_repeats = 5;
-  const double draw = render::benchmark_frame(grains, width, height, frame_repeats);
-  const double png = render::benchmark_png(grains, width, height, frame_repeats);
-  std::printf("render of %d grains at %dx%d, median of %d: frame %.3f s (draw and readback), PNG write %.3f s\n",
-              grains, width, height, frame_repeats, draw, png);
+  bench_frames(100000, 1280, 720, 5);  // drawing and writing a frame: the other per-step cost
   return 0;
 }
 

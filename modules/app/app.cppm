@@ -18,6 +18,7 @@ struct RunOptions {
   bool frames = true;   // --no-frames turns them off whatever the scene says
   bool quiet = false;   // no summary line, no progress (the gallery prints its own)
   bool resume = false;  // --resume: go on from the run folder's checkpoint
+  bool vtk = false;     // --vtk: also DIR/vtk/ for ParaView, whatever the scene's [output] says
 };
 int run(const std::string& scene_file, const std::string& out_dir, const RunOptions& options = {});
 
@@ -34,12 +35,12 @@ struct BenchOptions {
 int bench(const BenchOptions& options);
 
 // `lagrain gallery`: runs every gallery_dir/*.toml (sorted) as `run` does into work_dir/<name>/, then
-// writes gallery_dir/images/<name>.png (last frame), <name>-path.png and <name>-anim.png (APNG).
+// writes gallery_dir/images/<name>.png (last frame), <name>-path.png/.svg/.pdf and <name>-anim.png (APNG).
 // Returns 0 if every scene reached lambda_end, 1 if any failed, 2 if there is no scene.
 int gallery(const std::string& gallery_dir, const std::string& work_dir);
 
 // `lagrain work-precision`: seconds against error of Riks (over steps and tolerances), load control
-// and relax on one scene, against a tight Riks reference; writes OUT/work-precision.csv and .png.
+// and relax on one scene, against a tight Riks reference; writes OUT/work-precision.csv and .png/.svg/.pdf.
 // Returns 0, 1 if a run failed or a file could not be written, 2 for an invalid scene.
 int work_precision(const std::string& scene_file, const std::string& out_dir);
 
@@ -60,7 +61,10 @@ struct Snapshot {
   std::vector<double> u;
 };
 
-// Frames (when asked), path.png and energy.png of a run: camera and colour scale fixed over all steps.
+// `bench`'s last line: median seconds to draw (with readback) and to write a frame of about `grains` grains.
+void bench_frames(int grains, int width, int height, int repeats);
+
+// Frames (when asked), path.* and energy.* (PNG, SVG, PDF) of a run: camera and colour scale fixed over all steps.
 void draw_run(const std::filesystem::path& dir, const scene::Scene& scene, const assembly::Model& model,
               const std::vector<Snapshot>& steps, bool frames, bool progress);
 

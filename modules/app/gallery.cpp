@@ -97,7 +97,8 @@ int gallery(const std::string& gallery_dir, const std::string& work_dir) {
       const fs::path still = images / (name + ".png"), chart = images / (name + "-path.png"),
                      anim = images / (name + "-anim.png");
       copy_atomically(frames.back(), still);
-      copy_atomically(out / "path.png", chart);
+      for (const char* format : {".png", ".svg", ".pdf"})  // the path chart in each of its formats
+        copy_atomically(fs::path(out / "path").replace_extension(format), fs::path(chart).replace_extension(format));
       // Half size first; membranes that change everywhere every frame get a third, then fewer frames.
       const auto picked = spread(frames.size(), kMaxAnimationFrames);
       std::vector<render::Image> full;

@@ -12,7 +12,6 @@ module;
 #include <fmt/format.h>
 module lagrain.app;
 import lagrain.scene;
-import lagrain.energies;
 import lagrain.assembly;
 import lagrain.continuation;
 import lagrain.output;
@@ -43,22 +42,31 @@ std::vector<double> grain_values(const assembly::Model& m, const std::vector<dou
     for (std::size_t k = 0; k < n; ++k) v[k] = u[3 * k + 2];
     return v;
   }
-  for (std::size_t p = 0; p < m.pairs.size(); ++p) {
-    if (broken[p]) continue;
-    const auto& pr = m.pairs[p];
-    const auto e = energies::energy(m.geometry[p], m.constants[p], assembly::pair_state(m, p, u));
-    const double part = field == scene::ColorField::stretch ? e.stretch
-                        : field == scene::ColorField::bend  ? e.bend
-                        : field == scene::ColorField::slide ? e.slide
-                                                            : e.total();
-    v[pr.i] += 0.5 * part;
-    v[pr.j] += 0.5 * part;
-  }
+  const output::GrainEnergies e = output::grain_energies(m, u, broken);
+  for (std::size_t k = 0; k < n; ++k)
+    v[k] = field == scene::ColorField::stretch ? e.stretch[k]
+           : field == scene::ColorField::bend  ? e.bend[k]
+           : field == scene::ColorField::slide ? e.slide[k]
+                                               : e.stretch[k] + e.bend[k] + e.slide[k];
   return v;
 }
 
 constexpr std::array<std::uint8_t, 3> blue{31, 119, 180}, orange{255, 127, 14}, green{44, 160, 44},
     red{214, 39, 40}, grey{90, 90, 90};
+
+// True when the path's first critical point lies within the first 1% of a positive lambda axis
+// (Euler's column bifurcates at lambda = 5e-8 of 1): on a linear axis all before it would be a
+// vertical line at the left edge, so lambda goes on a log axis (step 0, lambda = 0, drops out).
+bool squeezed_left(const std::vector<Snapshot>& steps, bool moves) {
+  if (!moves || steps.size() < 3) return false;
+  double hi = 0, first_event = -1;
+  for (const auto& s : steps) {
+    if (s.lambda < 0) return false;
+    hi = std::max(hi, s.lambda);
+    if (first_event < 0 && s.event != continuation::Event::none) first_event = s.lambda;
+  }
+  return first_event > 0 && first_event < 0.01 * hi;
+}
 
 // The equilibrium path: reaction against lambda under prescribed motion, lambda against the load's
 // displacement f.u under pure loads; stable parts solid, unstable dashed, critical points marked.
@@ -93,6 +101,8 @@ render::Chart path_chart(const scene::Scene& sc, const assembly::Model& m, const
   for (auto* series : {&stable, &unstable, &limits, &bifs})  // a legend names only what is drawn
     if (std::any_of(series->x.begin(), series->x.end(), [](double v) { return std::isfinite(v); }))
       c.series.push_back(*series);
+  c.log_x = squeezed_left(steps, moves);
+  if (c.log_x) c.xlabel += " (log scale)";
   return c;
 }
 
@@ -118,10 +128,10 @@ render::Chart energy_chart(const std::vector<Snapshot>& steps) {
 
 void draw_run(const fs::path& dir, const scene::Scene& sc, const assembly::Model& m, const std::vector<Snapshot>& steps,
               bool frames, bool progress) {
-  render::Renderer renderer(sc.render.width, sc.render.height);
-  render::write_png(dir / "path.png", renderer.chart(path_chart(sc, m, steps)));
-  render::write_png(dir / "energy.png", renderer.chart(energy_chart(steps)));
+  render::write_chart(dir / "path", path_chart(sc, m, steps), sc.render.width, sc.render.height);
+  render::write_chart(dir / "energy", energy_chart(steps), sc.render.width, sc.render.height);
   if (!frames || steps.empty()) return;
+  render::Renderer renderer(sc.render.width, sc.render.height);
 
   // 1. One camera and one colour scale for the whole run.
   render::View view;

@@ -208,8 +208,7 @@ int work_precision(const std::string& scene_file, const std::string& out_dir) {
     const fs::path dir(out_dir);
     fs::create_directories(dir);
     output::write_atomic(dir / "work-precision.csv", csv);
-    render::Renderer renderer(1280, 720);
-    render::write_png(dir / "work-precision.png", renderer.chart(chart));
+    render::write_chart(dir / "work-precision", chart, 1280, 720);
 
     // Where each sweep reaches a given error, for the README's ratios.
     for (const double target : {1e-3, 1e-6}) {
@@ -227,7 +226,7 @@ int work_precision(const std::string& scene_file, const std::string& out_dir) {
       for (const auto& p : pts)
         if (p.error > 0) lo = std::min(lo, p.error), hi = std::max(hi, p.error);
     std::printf("errors span %.3g .. %.3g (%.2f decades); wrote %s and %s in %.1f s\n", lo, hi, std::log10(hi / lo),
-                (dir / "work-precision.csv").c_str(), (dir / "work-precision.png").c_str(),
+                (dir / "work-precision.csv").c_str(), (dir / "work-precision.{png,svg,pdf}").c_str(),
                 std::chrono::duration<double>(Clock::now() - started).count());
     return failures == 0 ? 0 : 1;
   } catch (const std::exception& e) {

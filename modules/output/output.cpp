@@ -47,6 +47,8 @@ RunWriter::RunWriter(const fs::path& dir, const assembly::Model& model, const st
   for (const char* sub : {"states", "frames"})
     for (const auto& e : fs::directory_iterator(dir / sub, ec))
       if (e.path().filename().string().rfind("step-", 0) == 0) fs::remove(e.path(), ec);
+  for (const auto& e : fs::directory_iterator(dir / "vtk", ec))  // VTK files of an earlier run, if any
+    if (e.path().extension() == ".vtp" || e.path().extension() == ".pvd") fs::remove(e.path(), ec);
 
   std::string g = "grain,x,y,radius\n";
   for (std::size_t k = 0; k < model.grains.size(); ++k)

@@ -2,6 +2,7 @@
 // Every file is written whole to a temporary name and renamed, so a killed run never leaves a
 // torn file; every double is written with 17 significant digits so it reads back exactly.
 module;
+#include <cstdint>
 #include <filesystem>
 #include <string>
 #include <vector>
@@ -51,6 +52,21 @@ struct State {
 };
 // Reads DIR/checkpoint.bin; throws std::runtime_error naming the file if it is missing or not one.
 continuation::Checkpoint read_checkpoint(const std::filesystem::path& file);
+
+// Per grain: half of each intact pair's energy parts (broken: 1 = the pair has failed; may be empty).
+struct GrainEnergies {
+  std::vector<double> stretch, bend, slide;
+};
+GrainEnergies grain_energies(const assembly::Model& model, const std::vector<double>& u,
+                             const std::vector<std::uint8_t>& broken);
+
+// DIR/vtk/grains-NNNNN.vtp (a vertex per grain at its current centre; point data radius, rotation,
+// ux, uy, energy and its parts) and DIR/vtk/bonds-NNNNN.vtp (a line per pair of model/pairs.csv;
+// cell data the strains stretch, bend, slide, the energy, broken and contact 0/1) of one state.
+void write_vtk_step(const std::filesystem::path& dir, const assembly::Model& model, int step, double lambda,
+                    const std::vector<double>& u, const std::vector<std::uint8_t>& broken);
+// DIR/vtk/grains.pvd and bonds.pvd: one data set per step (timestep = step).
+void write_vtk_collections(const std::filesystem::path& dir, const std::vector<int>& steps);
 
 // Reads states/step-NNNNN.csv back (for rendering and checks); throws naming the file.
 State read_state(const std::filesystem::path& file);

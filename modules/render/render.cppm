@@ -1,5 +1,7 @@
-// lagrain.render — offscreen OSMesa drawing of equilibrium states and charts, written as PNG.
-// Knows nothing of the mechanics: it draws discs, bonds, colours and lines it is handed.
+// lagrain.render — offscreen OSMesa drawing of equilibrium states, charts drawn with cairo (PNG,
+// SVG and PDF), PNG/APNG files. Knows nothing of the mechanics: it draws what it is handed.
+// One idea per file: colormap.cpp, text (cairo and the DejaVu font), gl (the OSMesa context),
+// frame.cpp, chart_layout.cpp / chart.cpp, image_files.cpp.
 module;
 #include <array>
 #include <cstdint>
@@ -50,6 +52,46 @@ struct Chart {
   bool log_x = false, log_y = false;     // non-positive values are left out on a log axis
 };
 
+// A rectangle in image pixels (x right, y down from the top-left corner).
+struct Rect {
+  double x0 = 0, y0 = 0, x1 = 0, y1 = 0;
+  bool empty() const { return !(x1 > x0 && y1 > y0); }
+};
+using Point = std::array<double, 2>;
+using Polyline = std::vector<Point>;
+
+// A piece of text where the chart puts it: its box (advance width by ascent + descent).
+enum class TextRole { title, xlabel, ylabel, tick, legend };
+struct TextBox {
+  std::string text;
+  Rect box;
+  double size = 0;          // font size in pixels
+  TextRole role = TextRole::tick;
+  bool vertical = false;    // read bottom to top
+  int series = -1;          // legend entries: the series they name
+};
+
+// Where draw_chart puts everything, so that tests (and callers) can check it: the plot area, the
+// legend (empty if no series is named), every text, every series' drawn points as polylines.
+struct ChartLayout {
+  int width = 0, height = 0;
+  double scale = 1;                      // the chart's unit: text, lines and gaps grow with it
+  double line_width = 1, marker_radius = 1, tick = 1;  // pixels
+  Rect plot, legend;
+  bool legend_outside = false;           // no free place inside the plot: beside it, on the right
+  std::vector<TextBox> texts;            // title lines, axis labels, tick labels, legend entries
+  std::vector<std::vector<Polyline>> runs;  // per series: its finite points in pixels, split at NaN
+  std::vector<double> x_ticks, y_ticks;  // pixel positions of the major ticks
+  std::vector<double> x_minor, y_minor;  // and of the minor ones (log axes)
+};
+
+ChartLayout chart_layout(const Chart& chart, int width, int height);
+// The chart as pixels (antialiased, drawn by cairo with DejaVu Sans).
+Image draw_chart(const Chart& chart, int width, int height);
+// STEM.png, STEM.svg and STEM.pdf beside each other (a STEM's extension is replaced), each written
+// atomically; the SVG and PDF are vector graphics of the same drawing. Throws naming the file.
+void write_chart(const std::filesystem::path& stem, const Chart& chart, int width, int height);
+
 class Renderer {
  public:
   Renderer(int width, int height);  // throws std::runtime_error if no OSMesa context
@@ -59,7 +101,7 @@ class Renderer {
   // Empty rotation counts as 0, empty or NaN value is drawn grey; mismatched sizes or bond indices
   // throw std::invalid_argument.
   Image draw(const Frame& frame, const View& view);
-  Image chart(const Chart& chart);  // the same size as the frames
+  Image chart(const Chart& chart);  // draw_chart at the frames' size
   // Where draw() puts a world point: image coordinates in pixels, x right, y down from the top.
   std::array<double, 2> world_to_pixel(const View& view, double x, double y) const;
   int width() const;
@@ -82,9 +124,7 @@ Image downscale(const Image& image, int factor);
 // Viridis, t in [0, 1] (clamped; NaN counts as 0).
 std::array<std::uint8_t, 3> colormap(double t);
 
-// Median seconds of draw() (with readback) for a square lattice of about n_grains grains and its
-// bonds; benchmark_png the same for write_png of such a frame.
-double benchmark_frame(int n_grains, int width, int height, int repeats);
-double benchmark_png(int n_grains, int width, int height, int repeats);
+// The font file every text is drawn with (a fixed file, not whatever fontconfig prefers).
+std::filesystem::path font_file();
 
 }  // namespace lagrain::render

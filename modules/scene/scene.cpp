@@ -427,6 +427,13 @@ RenderOptions read_render(const Table& t) {
   return r;
 }
 
+OutputOptions read_output(const Table& t) {
+  t.allow({"vtk"});
+  OutputOptions o;
+  t.read("vtk", o.vtk);
+  return o;
+}
+
 }  // namespace
 
 std::string_view to_string(SelectKind kind) { return name_of(select_kinds, kind); }
@@ -440,7 +447,7 @@ Scene parse_scene(const std::string& text, const fs::path& file) {
     fail_at(name, e.source().begin.line, fmt::format("TOML syntax error: {}", e.description()));
   }
   const Table top(root, "", name);
-  top.allow({"title", "grains", "interactions", "failure", "constraint", "load", "path", "render"});
+  top.allow({"title", "grains", "interactions", "failure", "constraint", "load", "path", "render", "output"});
   Scene scene;
   scene.file = file;
   top.read("title", scene.title);
@@ -456,6 +463,7 @@ Scene parse_scene(const std::string& text, const fs::path& file) {
       t->get("method")->fail("\"relax\" does not model [failure]; use \"riks\" or \"newton\"");
   }
   if (auto t = top.table("render")) scene.render = read_render(*t);
+  if (auto t = top.table("output")) scene.output = read_output(*t);
   return scene;
 }
 

@@ -109,6 +109,11 @@ struct RenderOptions {
   int height = 720;
 };
 
+// [output]: extra files of the run folder.
+struct OutputOptions {
+  bool vtk = false;             // DIR/vtk/*.vtp and *.pvd for ParaView (also `run --vtk`)
+};
+
 struct Scene {
   std::filesystem::path file;   // the scene file itself
   std::string title;
@@ -119,6 +124,7 @@ struct Scene {
   std::vector<Load> loads;
   PathOptions path;
   RenderOptions render;
+  OutputOptions output;
 };
 
 // Reads and validates a scene; throws SceneError naming file, line and key.

@@ -1,0 +1,71 @@
+// VTK output read back by VTK itself (python3-vtk9's XMLPolyDataReader, through tests/check_vtk.py):
+// positions and radii equal the run's CSV files, one line per interaction, broken flags those of
+// model/broken.csv, both collections list every step of path.csv.
+#include <catch2/catch.hpp>
+
+#include <sys/wait.h>
+#include <cstdlib>
+#include <filesystem>
+#include <fstream>
+#include <iterator>
+#include <string>
+import lagrain.scene;
+import lagrain.testing;
+
+namespace fs = std::filesystem;
+
+namespace {
+
+int shell(const std::string& command) {
+  const int raw = std::system(command.c_str());
+  return WIFEXITED(raw) ? WEXITSTATUS(raw) : 128;
+}
+
+std::string check_vtk(const fs::path& run, const fs::path& log) {
+  const int status = shell("/usr/bin/python3 '" LAGRAIN_SOURCE_DIR "/tests/check_vtk.py' '" + run.string() + "' > '" +
+                           log.string() + "' 2>&1");
+  std::ifstream in(log);
+  return std::to_string(status) + ": " + std::string(std::istreambuf_iterator<char>(in), {});
+}
+
+}  // namespace
+
+TEST_CASE("VtkFilesOfTheShearBandReadBackThroughVtk", "[vtk]") {
+  const lagrain::testing::TempDir dir;
+  const fs::path run = dir.path / "run", log = dir.path / "log.txt";
+  REQUIRE(shell("'" LAGRAIN_BINARY "' run '" LAGRAIN_SOURCE_DIR "/gallery/shear-band.toml' --out '" + run.string() +
+                "' --vtk --no-frames > '" + log.string() + "' 2>&1") == 0);
+  REQUIRE(fs::exists(run / "vtk" / "grains.pvd"));
+  const std::string result = check_vtk(run, log);
+  INFO(result);
+  CHECK(result.rfind("0: ok: ", 0) == 0);
+  CHECK(result.find(" broken") != std::string::npos);
+  CHECK(result.find(" 0 broken") == std::string::npos);  // the band: the flags are exercised
+
+  // The check can fail: a broken.csv with one failure less no longer matches the files.
+  const fs::path broken = run / "model" / "broken.csv";
+  std::ifstream in(broken);
+  std::string text{std::istreambuf_iterator<char>(in), {}}, without_last = text;
+  without_last.erase(without_last.rfind('\n', without_last.size() - 2) + 1);
+  std::ofstream(broken, std::ios::trunc) << without_last;
+  const std::string tampered = check_vtk(run, log);
+  INFO(tampered);
+  CHECK(tampered.rfind("1: check_vtk: ", 0) == 0);
+  CHECK(tampered.find("model/broken.csv says 0") != std::string::npos);
+}
+
+TEST_CASE("OutputVtkKeyTurnsVtkOnAndIsValidated", "[vtk]") {
+  const lagrain::testing::TempDir dir;
+  const std::string base = "[grains]\nnx = 3\n[[constraint]]\nselect = \"left\"\nux = 0.0\nuy = 0.0\nrotation = 0.0\n"
+                           "[[constraint]]\nselect = \"right\"\nux = 0.1\n";
+  CHECK(lagrain::scene::parse_scene(base, "a.toml").output.vtk == false);
+  CHECK(lagrain::scene::parse_scene(base + "[output]\nvtk = true\n", "a.toml").output.vtk == true);
+  CHECK_THROWS_WITH(lagrain::scene::parse_scene(base + "[output]\nvtk = 1\n", "a.toml"), Catch::Contains("vtk"));
+  CHECK_THROWS_WITH(lagrain::scene::parse_scene(base + "[output]\nvkt = true\n", "a.toml"), Catch::Contains("vkt"));
+  const fs::path scene = dir.write("s.toml", base + "[output]\nvtk = true\n[path]\nstep = 0.5\n[render]\nframes = false\n");
+  REQUIRE(shell("'" LAGRAIN_BINARY "' run '" + scene.string() + "' --out '" + (dir.path / "run").string() +
+                "' > /dev/null 2>&1") == 0);
+  const std::string result = check_vtk(dir.path / "run", dir.path / "log.txt");
+  INFO(result);
+  CHECK(result.rfind("0: ok: ", 0) == 0);
+}
