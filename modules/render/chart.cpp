@@ -6,6 +6,7 @@ module;
 #include <cairo.h>
 #include <algorithm>
 #include <functional>
+#include <numbers>
 #include <cstdint>
 #include <filesystem>
 #include <stdexcept>
@@ -47,7 +48,7 @@ void draw_series(cairo_t* cr, const Series& s, const std::vector<Polyline>& runs
     for (const Polyline& run : runs)
       for (const Point& p : run) {
         cairo_new_sub_path(cr);
-        cairo_arc(cr, p[0], p[1], l.marker_radius, 0, 2 * M_PI);
+        cairo_arc(cr, p[0], p[1], l.marker_radius, 0, 2 * std::numbers::pi);
         cairo_fill(cr);
       }
 }

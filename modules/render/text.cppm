@@ -8,6 +8,7 @@ module;
 #include FT_FREETYPE_H
 #include <algorithm>
 #include <cmath>
+#include <numbers>
 #include <cstdint>
 #include <filesystem>
 #include <functional>
@@ -99,7 +100,7 @@ void show_text(cairo_t* cr, double x, double y, std::string_view text, double si
   const FontMetrics m = font_metrics(size);
   if (vertical) {
     cairo_translate(cr, x + m.ascent, y + text_width(text, size));
-    cairo_rotate(cr, -M_PI / 2);
+    cairo_rotate(cr, -std::numbers::pi / 2);
     cairo_move_to(cr, 0, 0);
   } else {
     cairo_move_to(cr, x, y + m.ascent);
