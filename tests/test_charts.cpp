@@ -177,3 +177,30 @@ TEST_CASE("TextIsDrawnWithTheFixedFontFile", "[charts]") {
   CHECK(fs::exists(font_file()));
   CHECK(font_file().filename() == "DejaVuSans.ttf");
 }
+
+TEST_CASE("AnEventSqueezedAgainstTheLeftEdgePutsXOnALogAxis", "[charts]") {
+  // Euler's column: the bifurcation at lambda = 5e-8, then the buckled branch up to lambda = 1.
+  auto euler = [](double event) {
+    Chart c;
+    c.xlabel = "lambda";
+    c.auto_log_x = true;
+    Series path{"stable", {0, event}, {0, 0.0185}, {31, 119, 180}};
+    for (int k = 1; k <= 40; ++k) path.x.push_back(0.025 * k), path.y.push_back(0.0185 + 0.003 * k / 40.0);
+    c.series = {path, Series{"bifurcation", {event}, {0.0185}, {44, 160, 44}, false, false, true}};
+    return c;
+  };
+  const ChartLayout squeezed = chart_layout(euler(5e-8), 1280, 720);
+  CHECK(squeezed.log_x);
+  CHECK(std::any_of(squeezed.texts.begin(), squeezed.texts.end(),
+                    [](const TextBox& t) { return t.role == TextRole::xlabel && t.text == "lambda (log scale)"; }));
+  // On it the event sits well inside the plot, not on its left edge.
+  const Point mark = squeezed.runs[1][0][0];
+  CHECK(mark[0] - squeezed.plot.x0 > 0.05 * (squeezed.plot.x1 - squeezed.plot.x0));
+  CHECK(!chart_layout(euler(0.3), 1280, 720).log_x);  // an event in view: linear
+  Chart off = euler(5e-8);
+  off.auto_log_x = false;
+  CHECK(!chart_layout(off, 1280, 720).log_x);
+  Chart negative = euler(5e-8);
+  negative.series[0].x.push_back(-0.5), negative.series[0].y.push_back(0);
+  CHECK(!chart_layout(negative, 1280, 720).log_x);  // a log axis could not show it
+}

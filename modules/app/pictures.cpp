@@ -54,20 +54,6 @@ std::vector<double> grain_values(const assembly::Model& m, const std::vector<dou
 constexpr std::array<std::uint8_t, 3> blue{31, 119, 180}, orange{255, 127, 14}, green{44, 160, 44},
     red{214, 39, 40}, grey{90, 90, 90};
 
-// True when the path's first critical point lies within the first 1% of a positive lambda axis
-// (Euler's column bifurcates at lambda = 5e-8 of 1): on a linear axis all before it would be a
-// vertical line at the left edge, so lambda goes on a log axis (step 0, lambda = 0, drops out).
-bool squeezed_left(const std::vector<Snapshot>& steps, bool moves) {
-  if (!moves || steps.size() < 3) return false;
-  double hi = 0, first_event = -1;
-  for (const auto& s : steps) {
-    if (s.lambda < 0) return false;
-    hi = std::max(hi, s.lambda);
-    if (first_event < 0 && s.event != continuation::Event::none) first_event = s.lambda;
-  }
-  return first_event > 0 && first_event < 0.01 * hi;
-}
-
 // The equilibrium path: reaction against lambda under prescribed motion, lambda against the load's
 // displacement f.u under pure loads; stable parts solid, unstable dashed, critical points marked.
 render::Chart path_chart(const scene::Scene& sc, const assembly::Model& m, const std::vector<Snapshot>& steps) {
@@ -101,8 +87,8 @@ render::Chart path_chart(const scene::Scene& sc, const assembly::Model& m, const
   for (auto* series : {&stable, &unstable, &limits, &bifs})  // a legend names only what is drawn
     if (std::any_of(series->x.begin(), series->x.end(), [](double v) { return std::isfinite(v); }))
       c.series.push_back(*series);
-  c.log_x = squeezed_left(steps, moves);
-  if (c.log_x) c.xlabel += " (log scale)";
+  // Euler's column bifurcates at lambda = 5e-8 of 1: its lambda axis goes logarithmic by itself.
+  c.auto_log_x = moves;
   return c;
 }
 

@@ -143,6 +143,19 @@ std::vector<std::string> fit_title(const std::string& title, double width, doubl
   return lines;
 }
 
+// Chart::auto_log_x: the first marked event within the first 1% of a non-negative x range.
+bool squeezed_left(const Chart& chart) {
+  double hi = 0, first = -1;
+  for (const Series& s : chart.series)
+    for (std::size_t i = 0; i < s.x.size(); ++i) {
+      if (!std::isfinite(s.x[i])) continue;
+      if (s.x[i] < 0) return false;
+      hi = std::max(hi, s.x[i]);
+      if (first < 0 && s.markers && !s.lines && i < s.y.size() && std::isfinite(s.y[i])) first = s.x[i];
+    }
+  return first > 0 && first < 0.01 * hi;
+}
+
 }  // namespace
 
 ChartLayout chart_layout(const Chart& chart, int width, int height) {
@@ -154,7 +167,10 @@ ChartLayout chart_layout(const Chart& chart, int width, int height) {
   const double tick_h = font_metrics(tick_font).height(), label_h = font_metrics(label_font).height();
   std::vector<const std::vector<double>*> xs, ys;
   for (const Series& s : chart.series) xs.push_back(&s.x), ys.push_back(&s.y);
-  const Axis x = make_axis(xs, chart.log_x), y = make_axis(ys, chart.log_y);
+  l.log_x = chart.log_x || (chart.auto_log_x && squeezed_left(chart));
+  l.log_y = chart.log_y;
+  const Axis x = make_axis(xs, l.log_x), y = make_axis(ys, l.log_y);
+  const std::string xlabel = chart.xlabel + (l.log_x && !chart.log_x && !chart.xlabel.empty() ? " (log scale)" : "");
 
   // 1. The title, then the plot area inside the tick labels and axis labels.
   double title_font = 9 * u, top = pad;
@@ -171,7 +187,7 @@ ChartLayout chart_layout(const Chart& chart, int width, int height) {
   l.plot.x0 = pad + (chart.ylabel.empty() ? 0 : label_h + gap) + ytick_w + gap + l.tick;
   l.plot.y0 = title_lines.empty() ? pad + tick_h / 2 : top + 2 * gap;
   l.plot.x1 = width - std::max(pad, text_width(x.labels.back(), tick_font) / 2 + 2 * u);
-  l.plot.y1 = height - (pad + (chart.xlabel.empty() ? 0 : label_h + gap) + tick_h + gap + l.tick);
+  l.plot.y1 = height - (pad + (xlabel.empty() ? 0 : label_h + gap) + tick_h + gap + l.tick);
   l.plot.x1 = std::max(l.plot.x1, l.plot.x0 + 10);
   l.plot.y1 = std::max(l.plot.y1, l.plot.y0 + 10);
 
@@ -231,9 +247,9 @@ ChartLayout chart_layout(const Chart& chart, int width, int height) {
   for (const double m : x.minor) l.x_minor.push_back(to_pixel(x, m, l.plot.x0, l.plot.x1));
   for (const double m : y.minor) l.y_minor.push_back(to_pixel(y, m, l.plot.y1, l.plot.y0));
   const double cx = (l.plot.x0 + l.plot.x1) / 2, cy = (l.plot.y0 + l.plot.y1) / 2;
-  if (!chart.xlabel.empty()) {
-    const double w = text_width(chart.xlabel, label_font), ty = l.plot.y1 + l.tick + gap + tick_h + gap;
-    l.texts.push_back({chart.xlabel, {cx - w / 2, ty, cx + w / 2, ty + label_h}, label_font, TextRole::xlabel});
+  if (!xlabel.empty()) {
+    const double w = text_width(xlabel, label_font), ty = l.plot.y1 + l.tick + gap + tick_h + gap;
+    l.texts.push_back({xlabel, {cx - w / 2, ty, cx + w / 2, ty + label_h}, label_font, TextRole::xlabel});
   }
   if (!chart.ylabel.empty()) {
     const double w = text_width(chart.ylabel, label_font);

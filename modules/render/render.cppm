@@ -50,6 +50,10 @@ struct Chart {
   std::string title, xlabel, ylabel;
   std::vector<Series> series;
   bool log_x = false, log_y = false;     // non-positive values are left out on a log axis
+  // x goes on a log axis (and its label says so) when the first point of a markers-only series
+  // (the marked events) lies within the first 1% of an x range that has no negative value: on a
+  // linear axis all before it would be squeezed against the left edge.
+  bool auto_log_x = false;
 };
 
 // A rectangle in image pixels (x right, y down from the top-left corner).
@@ -79,6 +83,7 @@ struct ChartLayout {
   double line_width = 1, marker_radius = 1, tick = 1;  // pixels
   Rect plot, legend;
   bool legend_outside = false;           // no free place inside the plot: beside it, on the right
+  bool log_x = false, log_y = false;     // the axes as drawn (auto_log_x decided)
   std::vector<TextBox> texts;            // title lines, axis labels, tick labels, legend entries
   std::vector<std::vector<Polyline>> runs;  // per series: its finite points in pixels, split at NaN
   std::vector<double> x_ticks, y_ticks;  // pixel positions of the major ticks
