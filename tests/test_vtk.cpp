@@ -42,6 +42,24 @@ TEST_CASE("VtkFilesOfTheShearBandReadBackThroughVtk", "[vtk]") {
   CHECK(result.find(" broken") != std::string::npos);
   CHECK(result.find(" 0 broken") == std::string::npos);  // the band: the flags are exercised
 
+  // Stopped with Ctrl-C after 60 rows and resumed: the same VTK files, byte for byte.
+  const fs::path stopped = dir.path / "stopped";
+  const std::string run_args = "'" LAGRAIN_BINARY "' run '" LAGRAIN_SOURCE_DIR "/gallery/shear-band.toml' --out '" +
+                               stopped.string() + "' --vtk --no-frames";
+  const int interrupted = shell("(" + run_args + " & p=$!; while kill -0 $p 2>/dev/null && [ $(cat '" + stopped.string() +
+                                "/path.csv' 2>/dev/null | wc -l) -lt 60 ]; do sleep 0.01; done; kill -INT $p; wait $p) "
+                                "> /dev/null 2>&1");
+  CHECK(interrupted == 1);  // stopped early, steps kept
+  REQUIRE(shell(run_args + " --resume > /dev/null 2>&1") == 0);
+  std::size_t files = 0;
+  for (const auto& e : fs::directory_iterator(run / "vtk")) {
+    INFO(e.path().filename());
+    std::ifstream a(e.path(), std::ios::binary), b(stopped / "vtk" / e.path().filename(), std::ios::binary);
+    CHECK(std::string(std::istreambuf_iterator<char>(a), {}) == std::string(std::istreambuf_iterator<char>(b), {}));
+    ++files;
+  }
+  CHECK(files == std::size_t(std::distance(fs::directory_iterator(stopped / "vtk"), {})));
+
   // The check can fail: a broken.csv with one failure less no longer matches the files.
   const fs::path broken = run / "model" / "broken.csv";
   std::ifstream in(broken);
