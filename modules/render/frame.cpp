@@ -109,7 +109,9 @@ void draw_annotations(Image& image, const FrameLayout& l, const View& view, cons
     }
     const double label_length = text_width(view.label, l.font);
     show_text(cr, l.label_x, (bar.y0 + bar.y1 - label_length) / 2, view.label, l.font, kInk, true);
-    show_text(cr, l.pad, l.pad, caption, l.font, kInk);
+    // A caption longer than the room left of the colour bar is shrunk to fit (to 60% at most).
+    const double room = l.bar.x0 - 2 * l.pad, width = text_width(caption, l.font);
+    show_text(cr, l.pad, l.pad, caption, width > room ? std::max(0.6, room / width) * l.font : l.font, kInk);
   });
 }
 
