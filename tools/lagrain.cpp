@@ -1,5 +1,5 @@
 // lagrain — the command line.
-//   lagrain run SCENE.toml --out DIR [--no-frames] [--threads N]   trace the equilibrium path, write DIR
+//   lagrain run SCENE.toml --out DIR [--no-frames] [--vtk] [--threads N]   trace the equilibrium path, write DIR
 //   lagrain bench [--step | --load] [--threads N]     timings per Newton iteration (see README)
 //   lagrain gallery [--dir gallery] [--work out/gallery]   run every gallery scene, write gallery/images
 //   lagrain work-precision [--scene S] [--out DIR]    seconds against error of each method
@@ -28,8 +28,9 @@ int main(int argc, char** argv) {
   run->add_option("scene", scene_file, "scene file (TOML)")->required();
   run->add_option("--out", out_dir, "run folder to write")->required();
   run->add_flag("--no-frames", no_frames, "do not render PNG frames");
-  bool resume = false;
+  bool resume = false, vtk = false;
   run->add_flag("--resume", resume, "go on from the last checkpoint in --out (after a kill or Ctrl-C)");
+  run->add_flag("--vtk", vtk, "also write DIR/vtk/ (VTK PolyData per step and .pvd collections, for ParaView)");
   int run_threads = 0;
   run->add_option("--threads", run_threads, "threads of every parallel part (default: the scene's [path] threads, "
                   "else the cores available)")->check(CLI::Range(1, 4096));
@@ -86,5 +87,5 @@ int main(int argc, char** argv) {
     return app::sweep(sweep_options);
   }
   if (*fit) return app::fit(fit_options);
-  return app::run(scene_file, out_dir, {.frames = !no_frames, .resume = resume, .threads = run_threads});
+  return app::run(scene_file, out_dir, {.frames = !no_frames, .resume = resume, .vtk = vtk, .threads = run_threads});
 }
