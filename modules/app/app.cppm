@@ -2,6 +2,7 @@
 // the data flow, the only module that sees all the others.
 module;
 #include <filesystem>
+#include <stdexcept>
 #include <string>
 #include <vector>
 export module lagrain.app;
@@ -18,6 +19,7 @@ struct RunOptions {
   bool frames = true;   // --no-frames turns them off whatever the scene says
   bool quiet = false;   // no summary line, no progress (the gallery prints its own)
   bool resume = false;  // --resume: go on from the run folder's checkpoint
+  bool vtk = false;     // --vtk: also DIR/vtk/ for ParaView, whatever the scene's [output] says
   int threads = 0;      // --threads: wins over the scene's [path] threads; 0: the scene's
 };
 int run(const std::string& scene_file, const std::string& out_dir, const RunOptions& options = {});
@@ -37,18 +39,87 @@ struct BenchOptions {
 int bench(const BenchOptions& options);
 
 // `lagrain gallery`: runs every gallery_dir/*.toml (sorted) as `run` does into work_dir/<name>/, then
-// writes gallery_dir/images/<name>.png (last frame), <name>-path.png and <name>-anim.png (APNG).
+// writes gallery_dir/images/<name>.png (last frame), <name>-path.png/.svg/.pdf and <name>-anim.png (APNG).
 // Returns 0 if every scene reached lambda_end, 1 if any failed, 2 if there is no scene.
 int gallery(const std::string& gallery_dir, const std::string& work_dir);
 
 // `lagrain work-precision`: seconds against error of Riks (over steps and tolerances), load control
-// and relax on one scene, against a tight Riks reference; writes OUT/work-precision.csv and .png.
+// and relax on one scene, against a tight Riks reference; writes OUT/work-precision.csv and .png/.svg/.pdf.
 // Returns 0, 1 if a run failed or a file could not be written, 2 for an invalid scene.
 int work_precision(const std::string& scene_file, const std::string& out_dir);
+
+// `lagrain sweep`: the cartesian product of the --set values over a template scene, each combination
+// an ordinary run folder DIR/<name> written by a child process `program run` (one thread), `jobs`
+// at a time; DIR/sweep.csv one row per finished run; DIR/sweep.png when `chart` is "Y:X".
+// Returns 0 if every run reached lambda_end, 1 if one did not (or Ctrl-C), 2 for invalid input.
+struct SweepOptions {
+  std::string template_file;
+  std::vector<std::string> sets;  // "KEY=V1,V2,..." or "KEY=A..B" (integers, inclusive)
+  std::string out_dir;
+  int jobs = 0;                   // runs at a time; 0: the cores this process may use
+  bool resume = false;            // keep the rows of DIR/sweep.csv and run only the others
+  std::string chart;              // "Y:X": a sweep.csv result column against a --set key
+  std::string program;            // the lagrain executable the runs are children of
+  bool quiet = false;             // no progress line and no summary line
+};
+int sweep(const SweepOptions& options);
+
+// `lagrain fit`: the default constants `params` (of a, b, c) that make the scene's reaction at the
+// target's lambdas match its reactions in least squares (Ceres, exact Jacobian from model_curve),
+// started from the scene's values. Writes DIR/fit.csv (one row per iteration), DIR/fit.txt (fitted
+// values, standard errors, the solver's report) and DIR/fit.png (measured against fitted).
+// Returns 0 when the solver converged, 1 if not (or a file could not be written), 2 for invalid input.
+struct FitOptions {
+  std::string scene_file;
+  std::string target_file;             // CSV with columns lambda and reaction (a header names them)
+  std::vector<std::string> params{"a", "b", "c"};  // any of a, b, c and amplitude (of the scatter)
+  std::string out_dir;
+  int max_iterations = 100;            // Levenberg-Marquardt iterations at most
+  bool quiet = false;                  // no summary line on stdout
+};
+int fit(const FitOptions& options);
+
+// The scene's reaction at each of `lambdas` with the constants params[j] = values[j], and its exact
+// derivatives jacobian[i][j] = dR(lambda_i)/dp_j: each an equilibrium at exactly lambda_i (Newton
+// from the traced path's states around it), then the tangent system at it (see fit_curve.cpp).
+struct ModelCurve {
+  bool ok = false;
+  std::string message;                          // why not, when !ok
+  std::vector<double> reaction;                 // per lambda
+  std::vector<std::vector<double>> jacobian;    // per lambda, per parameter
+  std::vector<double> path_lambda, path_reaction;  // every step of the traced path
+  std::string path_message;                     // the trace's one-line summary
+};
+ModelCurve model_curve(const scene::Scene& scene, const std::vector<std::string>& params,
+                       const std::vector<double>& values, const std::vector<double>& lambdas);
+// The scene with its default constants params[j] set to values[j], and the scene's values of them
+// (both throw InvalidInput for a name other than a, b, c and amplitude, the [interactions.scatter]
+// amplitude, or for amplitude when nothing is scattered).
+scene::Scene with_constants(scene::Scene scene, const std::vector<std::string>& params, const std::vector<double>& values);
+std::vector<double> constants_of(scene::Scene scene, const std::vector<std::string>& params);
 
 }  // namespace lagrain::app
 
 namespace lagrain::app {
+
+// sweep_results.cpp: the result columns of sweep.csv (after run and the parameters), the cells of one
+// finished run read back from its folder (child exit status, wall seconds), and the chart.
+extern const std::vector<std::string> sweep_columns;
+std::vector<std::string> sweep_results(const std::filesystem::path& dir, int status, double seconds);
+struct SweepPoint {
+  std::string curve;  // legend: the other parameters' values
+  double x = 0;
+  std::string y;      // the sweep.csv cell (empty: no value)
+};
+void sweep_chart(const std::filesystem::path& file, const std::string& title, const std::string& xlabel,
+                 const std::string& ylabel, const std::vector<SweepPoint>& points);
+// Cells of a CSV line (a trailing separator gives a last empty cell).
+std::vector<std::string> split_cells(const std::string& line, char sep);
+
+// Input the user must fix (a bad --set, --chart, --target, ...): reported as one line, exit 2.
+struct InvalidInput : std::runtime_error {
+  using std::runtime_error::runtime_error;
+};
 
 // "lagrain: WHAT" on stderr: the one line of a failure.
 void error_line(const std::string& what);
@@ -70,7 +141,10 @@ struct Snapshot {
   double contact = 0;       // contact energy (issue 11)
 };
 
-// Frames (when asked), path.png and energy.png of a run: camera and colour scale fixed over all steps.
+// `bench`'s last line: median seconds to draw (with readback) and to write a frame of about `grains` grains.
+void bench_frames(int grains, int width, int height, int repeats);
+
+// Frames (when asked), path.* and energy.* (PNG, SVG, PDF) of a run: camera and colour scale fixed over all steps.
 void draw_run(const std::filesystem::path& dir, const scene::Scene& scene, const assembly::Model& model,
               const std::vector<Snapshot>& steps, bool frames, bool progress);
 
