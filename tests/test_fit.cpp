@@ -140,9 +140,13 @@ TEST_CASE("Fit: dR/dp equals central finite differences of whole runs", "[fit]")
 TEST_CASE("Fit: a, b, c of a heterogeneous membrane recovered from the program's own curve", "[fit]") {
   testing::TempDir dir;
   const double truth[] = {1.3, 0.07, 0.45};
-  const auto made = dir.write("truth.toml", scene_text(truth[0], truth[1], truth[2]));
+  // The top row turned by 3 rad presses unbonded grains far into each other: with contact (issue 11)
+  // some trial constants of the iteration (from b = 1) find no path to lambda_end. The pair law alone
+  // here; the sensitivities with contact are checked above.
+  const std::string no_contact = "[contact]\nenabled = false\n";
+  const auto made = dir.write("truth.toml", scene_text(truth[0], truth[1], truth[2]) + no_contact);
   REQUIRE(app::run(made.string(), (dir.path / "truth").string(), {.frames = false, .quiet = true}) == 0);
-  const auto start = dir.write("start.toml", scene_text(1, 1, 1));
+  const auto start = dir.write("start.toml", scene_text(1, 1, 1) + no_contact);
   const std::vector<std::string> params{"a", "b", "c"};
 
   SECTION("exact curve: recovered to 1e-6 relative") {

@@ -120,6 +120,10 @@ ModelCurve model_curve(const scene::Scene& base, const std::vector<std::string>&
           constant(k, f) = constant(defaults, f) * (constant(unit.constants[p], f) - 1) / amplitude;
       }
       std::fill(units[j].load.begin(), units[j].load.end(), 0.0);
+      // Contact (issue 11): its stiffness is a unless the scene gives one, so d/da takes its energy
+      // with k = 1; no other constant enters it.
+      units[j].contact = model.contact && params[j] == "a" && !sc.contact.stiffness;
+      units[j].contact_stiffness = 1;
       unit_as.push_back(std::make_unique<assembly::Assembler>(units[j]));
     }
 
