@@ -17,8 +17,8 @@ if(LAGRAIN_SANITIZE)
 endif()
 
 # Fuzzing needs every object instrumented for coverage and sanitized, so it gets a build dir of its
-# own (tools/fuzz): there lagrain_core is built for fuzz_scene alone.
-option(LAGRAIN_FUZZ "Build the libFuzzer target fuzz_scene, with ASan and UBSan on everything" OFF)
+# own (tools/fuzz): there lagrain_core is built for the fuzz targets alone.
+option(LAGRAIN_FUZZ "Build the libFuzzer targets fuzz_scene and fuzz_checkpoint, with ASan and UBSan on everything" OFF)
 if(LAGRAIN_FUZZ)
   add_compile_options(-fsanitize=fuzzer-no-link,address,undefined -fno-omit-frame-pointer
                       -fno-sanitize-recover=undefined)
@@ -40,9 +40,14 @@ find_library(CHOLMOD_LIBRARY cholmod REQUIRED)
 find_library(SUITESPARSECONFIG_LIBRARY suitesparseconfig REQUIRED)
 
 # The data flow, one module each: scene -> geometry -> energies -> (linalg) -> assembly
-# -> continuation -> output / render.
+# -> continuation -> output / render; below them io (files) and the options of the algorithms,
+# which the scene fills.
 add_library(lagrain_core STATIC)
 target_sources(lagrain_core PUBLIC FILE_SET CXX_MODULES BASE_DIRS modules FILES
+  modules/io/io.cppm
+  modules/options/options.cppm
+  modules/continuation/options.cppm
+  modules/render/options.cppm
   modules/scene/scene.cppm
   modules/geometry/geometry.cppm
   modules/energies/energies.cppm
@@ -77,8 +82,10 @@ add_dependencies(lagrain_tests lagrain)
 catch_discover_tests(lagrain_tests WORKING_DIRECTORY ${CMAKE_BINARY_DIR})
 
 if(LAGRAIN_FUZZ)
-  add_executable(fuzz_scene tests/fuzz/fuzz_scene.cpp)
-  target_link_libraries(fuzz_scene PRIVATE lagrain_core)
-  target_link_options(fuzz_scene PRIVATE -fsanitize=fuzzer)
+  foreach(target fuzz_scene fuzz_checkpoint)
+    add_executable(${target} tests/fuzz/${target}.cpp)
+    target_link_libraries(${target} PRIVATE lagrain_core)
+    target_link_options(${target} PRIVATE -fsanitize=fuzzer)
+  endforeach()
   set_target_properties(lagrain lagrain_tests PROPERTIES EXCLUDE_FROM_ALL ON)
 endif()

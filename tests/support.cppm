@@ -2,6 +2,10 @@
 module;
 #include <algorithm>
 #include <unistd.h>
+#include <sys/wait.h>
+#include <cstdlib>
+#include <map>
+#include <sstream>
 #include <cmath>
 #include <filesystem>
 #include <fstream>
@@ -49,10 +53,11 @@ inline std::filesystem::path scratch(const std::string& name) {
   return dir;
 }
 
-// A fresh folder of its own (process id and a random number), removed with its content at scope exit.
+// A fresh folder of its own (process id and a random number), removed with its content at scope
+// exit; io/ inside takes the binary's stdout and stderr (run_binary).
 struct TempDir {
   std::filesystem::path path = scratch("tmp") / std::to_string(std::random_device{}());
-  TempDir() { std::filesystem::create_directories(path); }
+  TempDir() { std::filesystem::create_directories(path / "io"); }
   ~TempDir() {
     std::error_code ec;
     std::filesystem::remove_all(path, ec);
@@ -66,6 +71,42 @@ struct TempDir {
     return path / name;
   }
 };
+
+// The whole file, or "" when it cannot be read.
+inline std::string read(const std::filesystem::path& file) {
+  std::ifstream in(file, std::ios::binary);
+  std::ostringstream s;
+  s << in.rdbuf();
+  return s.str();
+}
+
+struct Run {
+  int status = -1;  // exit status, or 128 + signal
+  std::string out, err;
+};
+
+// Runs `lagrain ARGS` in `dir` with stdout and stderr caught in dir/io/; `env` prefixes the command.
+inline Run run_binary(const TempDir& dir, const std::string& args, const std::string& env = "") {
+  const std::string command = "cd '" + dir.path.string() + "' && " + env + " '" LAGRAIN_BINARY "' " + args +
+                              " >io/stdout.txt 2>io/stderr.txt </dev/null";
+  const int raw = std::system(command.c_str());
+  Run r;
+  r.status = WIFEXITED(raw) ? WEXITSTATUS(raw) : WIFSIGNALED(raw) ? 128 + WTERMSIG(raw) : -1;
+  r.out = read(dir.path / "io" / "stdout.txt");
+  r.err = read(dir.path / "io" / "stderr.txt");
+  return r;
+}
+
+// Everything under a folder: each entry's kind, modification time and content.
+inline std::map<std::string, std::string> snapshot(const std::filesystem::path& root) {
+  std::map<std::string, std::string> entries;
+  for (const auto& e : std::filesystem::recursive_directory_iterator(root)) {
+    const std::string name = std::filesystem::relative(e.path(), root).string();
+    const auto mtime = e.last_write_time().time_since_epoch().count();
+    entries[name] = e.is_directory() ? "dir " + std::to_string(mtime) : "file " + std::to_string(mtime) + " " + read(e.path());
+  }
+  return entries;
+}
 
 // Uniform stretch: left column held, right column pulled by delta along x.
 inline scene::Scene stretch_block(int nx, int ny, double delta) {

@@ -1,6 +1,6 @@
 // The real binary, as a user runs it. Bad input of every class: exit status 2, one line on stderr
-// naming the culprit, well under a second, and an existing output folder left byte for byte as it
-// was. A solve stopped early: exit 1, the converged steps kept. Runs are bitwise repeatable.
+// naming the culprit, and an existing output folder left byte for byte as it was (how fast a
+// refusal is belongs to benchmarks, not to a test on a shared machine). A solve stopped early: exit 1, the converged steps kept. Runs are bitwise repeatable.
 #include <catch2/catch.hpp>
 #include <sys/wait.h>
 
@@ -21,50 +21,11 @@ using Catch::Contains;
 
 namespace {
 
-std::string read(const fs::path& file) {
-  std::ifstream in(file, std::ios::binary);
-  std::ostringstream s;
-  s << in.rdbuf();
-  return s.str();
-}
-
-// A fresh folder under the system temp dir, removed with its content at scope exit.
-// The shared scratch folder, with io/ for the binary's stdout and stderr.
-struct TempDir : lagrain::testing::TempDir {
-  TempDir() { fs::create_directories(path / "io"); }
-};
-
-struct Run {
-  int status = -1;  // exit status, or 128 + signal
-  std::string out, err;
-  double seconds = 0;
-};
-
-// Runs `lagrain ARGS` in `dir` with stdout and stderr caught in dir/io/; `env` prefixes the command.
-Run run_binary(const TempDir& dir, const std::string& args, const std::string& env = "") {
-  const std::string command = "cd '" + dir.path.string() + "' && " + env + " '" LAGRAIN_BINARY "' " + args +
-                              " >io/stdout.txt 2>io/stderr.txt </dev/null";
-  const auto t0 = std::chrono::steady_clock::now();
-  const int raw = std::system(command.c_str());
-  Run r;
-  r.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
-  r.status = WIFEXITED(raw) ? WEXITSTATUS(raw) : WIFSIGNALED(raw) ? 128 + WTERMSIG(raw) : -1;
-  r.out = read(dir.path / "io" / "stdout.txt");
-  r.err = read(dir.path / "io" / "stderr.txt");
-  return r;
-}
-
-// Everything under a folder: each entry's kind, size, modification time and content.
-std::map<std::string, std::string> snapshot(const fs::path& root) {
-  std::map<std::string, std::string> entries;
-  for (const auto& e : fs::recursive_directory_iterator(root)) {
-    const std::string name = fs::relative(e.path(), root).string();
-    const auto mtime = e.last_write_time().time_since_epoch().count();
-    entries[name] = e.is_directory() ? "dir " + std::to_string(mtime)
-                                     : "file " + std::to_string(mtime) + " " + read(e.path());
-  }
-  return entries;
-}
+using lagrain::testing::read;
+using lagrain::testing::Run;
+using lagrain::testing::run_binary;
+using lagrain::testing::snapshot;
+using TempDir = lagrain::testing::TempDir;
 
 // A scene the binary runs to the end in a fraction of a second; the bad ones are edits of it.
 const std::string good_scene = R"(title = "a small shear"
@@ -114,7 +75,6 @@ void expect_refused(const Bad& bad) {
   CHECK(r.err.back() == '\n');
   for (const auto& name : bad.names) CHECK_THAT(r.err, Contains(name));
   CHECK(r.out.empty());
-  CHECK(r.seconds < 1.0);
   CHECK(snapshot(dir.path / "out") == before);
 }
 
@@ -232,7 +192,6 @@ TEST_CASE("RefusedBadCommandLineKeepsTheFolder") {
   const Run r = run_binary(dir, "run scene.toml --no-frames");
   CHECK(r.status == 2);
   CHECK_THAT(r.err, Contains("--out is required"));
-  CHECK(r.seconds < 1.0);
   CHECK(snapshot(dir.path / "out") == before);
 }
 

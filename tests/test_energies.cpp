@@ -91,14 +91,28 @@ TEST_CASE("PairHessianMatchesCentralDifferencesOfGradient") {
 }
 
 TEST_CASE("EnergyPartsAreTheQuadraticLawOfTheStrains") {
+  // Eqs. (1)-(4) written out here with angles (atan2): beta_k = alpha_k + alpha0 - alpha_bar, an
+  // independent route to what the pair law computes with the addition formulas.
   std::mt19937_64 rng(99);
   for (int trial = 0; trial < 50; ++trial) {
     const auto p = random_pair(rng);
+    const double alpha0 = std::atan2(p.g.n0y, p.g.n0x);
+    const double dx = p.u[3] - p.u[0], dy = p.u[4] - p.u[1], alpha_bar = std::atan2(dy, dx);
+    const double bi = p.u[2] + alpha0 - alpha_bar, bj = p.u[5] + alpha0 - alpha_bar;
+    const double dl = std::hypot(dx, dy) - p.g.ri * std::cos(bi) - p.g.rj * std::cos(bj) - p.g.l0;
+    const double db = p.u[5] - p.u[2];
+    const double dg = p.g.ri * std::sin(bi) + p.g.rj * std::sin(bj);
+    INFO("trial " << trial << ": dl " << dl << ", db " << db << ", dg " << dg);
     const auto s = energies::strains(p.g, state_of(p.u));
+    REQUIRE(s.stretch == Approx(dl).epsilon(1e-12).margin(1e-13));
+    REQUIRE(s.bend == Approx(db).epsilon(1e-15));
+    REQUIRE(s.slide == Approx(dg).epsilon(1e-12).margin(1e-13));
     const auto e = energies::energy(p.g, p.k, state_of(p.u));
-    REQUIRE(e.stretch == Approx(0.5 * p.k.a * s.stretch * s.stretch).epsilon(1e-14));
-    REQUIRE(e.bend == Approx(0.5 * p.k.b * s.bend * s.bend).epsilon(1e-14));
-    REQUIRE(e.slide == Approx(0.5 * p.k.c * s.slide * s.slide).epsilon(1e-14));
+    REQUIRE(e.stretch == Approx(0.5 * p.k.a * dl * dl).epsilon(1e-11).margin(1e-14));
+    REQUIRE(e.bend == Approx(0.5 * p.k.b * db * db).epsilon(1e-14));
+    REQUIRE(e.slide == Approx(0.5 * p.k.c * dg * dg).epsilon(1e-11).margin(1e-14));
+    // evaluate() gives the same energy as energy().
+    REQUIRE(energies::evaluate(p.g, p.k, state_of(p.u), nullptr, nullptr).total() == Approx(e.total()).epsilon(1e-14));
   }
 }
 

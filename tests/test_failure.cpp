@@ -1,6 +1,7 @@
 // Failure of interactions: thresholds reached exactly, cascades, pieces cut loose, and every state
 // an equilibrium of the pairs that remain.
 #include <catch2/catch.hpp>
+#include <array>
 #include <algorithm>
 #include <cmath>
 #include <optional>
@@ -130,7 +131,44 @@ TEST_CASE("ShearedHeterogeneousMembraneFailsAlongABandAndSoftens") {
   const auto t = trace_all(m, o);
   REQUIRE(t.summary.ok());
   REQUIRE(t.summary.broken.size() >= 5);
-  REQUIRE(std::isfinite(t.summary.band_angle));
+  // The band's orientation and width recomputed here from the broken pairs' reference midpoints:
+  // the direction by search (the one across which the midpoints spread least), the width as twice
+  // the interquartile range of the offsets across it.
+  std::vector<std::array<double, 2>> mid;
+  for (const auto& b : t.summary.broken) {
+    const auto& pr = m.pairs[b.pair];
+    mid.push_back({0.5 * (m.grains[pr.i].x + m.grains[pr.j].x), 0.5 * (m.grains[pr.i].y + m.grains[pr.j].y)});
+  }
+  double cx = 0, cy = 0;
+  for (const auto& q : mid) cx += q[0] / mid.size(), cy += q[1] / mid.size();
+  const auto offsets = [&](double degrees) {
+    const double a = degrees * M_PI / 180;
+    std::vector<double> o;
+    for (const auto& q : mid) o.push_back(-std::sin(a) * (q[0] - cx) + std::cos(a) * (q[1] - cy));
+    return o;
+  };
+  double best = 0, least = INFINITY;
+  for (double deg = -89.99; deg <= 90; deg += 0.01) {
+    double var = 0;
+    for (double o : offsets(deg)) var += o * o;
+    if (var < least) least = var, best = deg;
+  }
+  auto across = offsets(best);
+  std::sort(across.begin(), across.end());
+  const auto quartile = [&](double q) {
+    const double at = q * (across.size() - 1);
+    const auto k = static_cast<std::size_t>(at);
+    return k + 1 < across.size() ? across[k] + (at - k) * (across[k + 1] - across[k]) : across.back();
+  };
+  const double width = 2 * (quartile(0.75) - quartile(0.25));
+  INFO("band " << t.summary.band_angle << " degrees, width " << t.summary.band_width << "; recomputed " << best
+               << " degrees, width " << width << ", from " << mid.size() << " broken pairs");
+  REQUIRE(t.summary.band_angle == Approx(best).margin(0.02));
+  REQUIRE(t.summary.band_width == Approx(width).epsilon(1e-3).margin(1e-3));
+  // Shear between the bottom and top rows: the failures lie along x, in a band narrower than the
+  // membrane's height (8 rows).
+  REQUIRE(std::abs(t.summary.band_angle) < 15);
+  REQUIRE(t.summary.band_width < 4);
   // Softening: the reaction per unit lambda at the end is below its initial slope.
   const double initial_slope = t.steps[1].reaction / t.steps[1].lambda;
   REQUIRE(t.steps.back().reaction < 0.8 * initial_slope * t.steps.back().lambda);

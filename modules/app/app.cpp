@@ -18,6 +18,7 @@ import lagrain.geometry;
 import lagrain.assembly;
 import lagrain.linalg;
 import lagrain.continuation;
+import lagrain.io;
 import lagrain.output;
 import lagrain.render;
 
@@ -29,11 +30,6 @@ namespace {
 
 std::atomic<bool> interrupted{false};
 extern "C" void on_sigint(int) { interrupted = true; }
-
-double median(std::vector<double> v) {
-  std::sort(v.begin(), v.end());
-  return v.empty() ? 0 : v[v.size() / 2];
-}
 
 }  // namespace
 
@@ -52,36 +48,25 @@ namespace {
 // the unknowns from states/ (u = x - X: to the last bit, which pictures do not see).
 std::vector<Snapshot> written_steps(const fs::path& dir, const assembly::Model& m, bool with_states) {
   std::vector<Snapshot> out;
-  std::ifstream path(dir / "path.csv");
-  std::string line;
-  std::getline(path, line);
-  while (std::getline(path, line)) {
-    std::vector<std::string> c;
-    std::stringstream cells(line);
-    for (std::string cell; std::getline(cells, cell, ',');) c.push_back(cell);
-    if (c.size() < 12) throw std::runtime_error(fmt::format("{}: a row without 12 columns", (dir / "path.csv").string()));
+  for (const output::PathRow& r : output::read_path(dir / "path.csv")) {
     Snapshot s;
-    s.step = std::stoi(c[0]), s.lambda = std::stod(c[1]), s.stretch = std::stod(c[3]), s.bend = std::stod(c[4]);
-    s.slide = std::stod(c[5]), s.reaction = std::stod(c[6]), s.negative_eigenvalues = std::stoi(c[9]);
-    s.event = c[10] == "limit" ? continuation::Event::limit : c[10] == "bifurcation" ? continuation::Event::bifurcation
-            : c[10] == "failure" ? continuation::Event::failure : continuation::Event::none;
-    s.load_displacement = std::stod(c[11]);
+    s.step = r.step, s.lambda = r.lambda, s.stretch = r.stretch, s.bend = r.bend, s.slide = r.slide;
+    s.reaction = r.reaction, s.negative_eigenvalues = r.negative_eigenvalues, s.event = r.event;
+    s.load_displacement = r.load_displacement;
     if (with_states) {
-      const auto st = output::read_state(dir / "states" / (output::step_name(s.step) + ".csv"));
+      const fs::path file = dir / "states" / (output::step_name(s.step) + ".csv");
+      const auto st = output::read_state(file);
+      if (st.x.size() != m.grains.size())
+        throw std::runtime_error(fmt::format("{}: {} grains, the model has {}", file.string(), st.x.size(), m.grains.size()));
       s.u.resize(m.dofs());
       for (std::size_t k = 0; k < m.grains.size(); ++k)
         s.u[3 * k] = st.x[k] - m.grains[k].x, s.u[3 * k + 1] = st.y[k] - m.grains[k].y, s.u[3 * k + 2] = st.rotation[k];
     }
     out.push_back(std::move(s));
   }
-  std::ifstream broken(dir / "model" / "broken.csv");
-  std::getline(broken, line);
-  while (std::getline(broken, line)) {
-    int pair = 0, step = 0;
-    if (std::sscanf(line.c_str(), "%d,%d", &pair, &step) == 2)
-      for (auto& s : out)
-        if (s.step == step) s.broken.push_back(pair);
-  }
+  for (const auto& row : io::read_csv(dir / "model" / "broken.csv").rows)
+    for (auto& s : out)
+      if (s.step == std::stoi(row.at(1))) s.broken.push_back(std::stoi(row.at(0)));
   return out;
 }
 
@@ -107,17 +92,23 @@ int run(const std::string& scene_file, const std::string& out_dir, const RunOpti
   continuation::Checkpoint checkpoint;
   if (options.resume) {
     const fs::path dir = out_dir;
+    // Relaxation keeps no checkpoint: each lambda's FIRE run starts from the last state anyway.
+    if (sc.path.method == scene::Method::relax) {
+      error_line(fmt::format("--resume: {}: method = \"relax\" keeps no checkpoint; run the scene again without --resume",
+                             sc.file.string()));
+      return 2;
+    }
     if (!fs::exists(dir / "scene.toml")) {
       error_line(fmt::format("--resume: {} holds no run to resume (no scene.toml)", dir.string()));
       return 2;
     }
     try {
-      if (output::read_all(dir / "scene.toml") != output::read_all(sc.file)) {
+      if (io::read_all(dir / "scene.toml") != io::read_all(sc.file)) {
         error_line(fmt::format("--resume: {} holds a run of another scene ({} differs from {})", dir.string(),
                                (dir / "scene.toml").string(), sc.file.string()));
         return 2;
       }
-      checkpoint = output::read_checkpoint(dir / "checkpoint.bin");
+      checkpoint = output::read_checkpoint(dir / "checkpoint.bin", model);
     } catch (const std::exception& e) {
       error_line(fmt::format("--resume: {}", e.what()));
       return 2;
@@ -130,7 +121,7 @@ int run(const std::string& scene_file, const std::string& out_dir, const RunOpti
   std::signal(SIGINT, on_sigint);
   try {
     output::RunWriter writer = options.resume ? output::RunWriter(out_dir, model, checkpoint.step)
-                                              : output::RunWriter(out_dir, model, output::read_all(sc.file));
+                                              : output::RunWriter(out_dir, model, io::read_all(sc.file));
     std::vector<Snapshot> snapshots;
     if (options.resume) snapshots = written_steps(out_dir, model, frames);
     auto observer = [&](const continuation::Step& s) {
@@ -260,7 +251,7 @@ int bench(const BenchOptions& o) {
         ts.push_back(seconds(t2, t3));
         ti.push_back(seconds(t0, t3));
       }
-      const double a = median(ta), f = median(tf), sv = median(ts), it = median(ti);
+      const double a = io::median(ta), f = io::median(tf), sv = io::median(ts), it = io::median(ti);
       std::printf("%9zu %9d %-19s %11zu %12.0f %9.3f %9.4f %8.4f %9.4f %8.4f %7.1f%% %9.0f\n", model.grains.size(),
                   model.free(), linalg::backend_name(backend), as.matrix().values.size(), solver.stats().factor_nonzeros,
                   seconds(s0, s1) + analysis, a, f, sv, it, 100 * f / it, peak_mib());

@@ -13,6 +13,7 @@ module;
 #include <vector>
 #include <fmt/format.h>
 module lagrain.app;
+import lagrain.io;
 import lagrain.output;
 import lagrain.render;
 
@@ -26,18 +27,6 @@ constexpr int kMaxAnimationFrames = 40;
 constexpr int kDelayMs = 80;
 constexpr std::uintmax_t kAnimationBudget = 1536 * 1024;  // bytes: a README page should stay light
 
-// The step numbers of a run's path.csv, in order (the first column of every row after the header).
-std::vector<int> path_steps(const fs::path& path_csv) {
-  std::ifstream in(path_csv);
-  if (!in) throw std::runtime_error(fmt::format("cannot read {}", path_csv.string()));
-  std::string line;
-  std::getline(in, line);
-  std::vector<int> steps;
-  while (std::getline(in, line))
-    if (!line.empty()) steps.push_back(std::stoi(line.substr(0, line.find(','))));
-  return steps;
-}
-
 // At most `count` indices of [0, n), evenly spread, first and last included: a fixed choice, so
 // the animation is the same every time.
 std::vector<std::size_t> spread(std::size_t n, std::size_t count) {
@@ -50,12 +39,8 @@ std::vector<std::size_t> spread(std::size_t n, std::size_t count) {
   return picked;
 }
 
-// Byte copy through a temporary name, so that an interrupted gallery never leaves a torn picture.
-void copy_atomically(const fs::path& from, const fs::path& to) {
-  const fs::path tmp = to.string() + ".tmp";
-  fs::copy_file(from, tmp, fs::copy_options::overwrite_existing);
-  fs::rename(tmp, to);
-}
+// Byte copy through the one atomic writer, so that an interrupted gallery never leaves a torn picture.
+void copy_atomically(const fs::path& from, const fs::path& to) { io::write_atomic(to, io::read_all(from)); }
 
 std::string kilobytes(const fs::path& file) { return fmt::format("{:.0f} kB", fs::file_size(file) / 1024.0); }
 
@@ -88,9 +73,9 @@ int gallery(const std::string& gallery_dir, const std::string& work_dir) {
       continue;
     }
     try {
-      const std::vector<int> steps = path_steps(out / "path.csv");
+      const std::vector<output::PathRow> steps = output::read_path(out / "path.csv");
       std::vector<fs::path> frames;
-      for (int s : steps) frames.push_back(out / "frames" / (output::step_name(s) + ".png"));
+      for (const auto& s : steps) frames.push_back(out / "frames" / (output::step_name(s.step) + ".png"));
       if (frames.empty() || !fs::exists(frames.back()))
         throw std::runtime_error(fmt::format("{}: no frames (does the scene set [render] frames = false?)", out.string()));
       fs::create_directories(images);

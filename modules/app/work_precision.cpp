@@ -17,6 +17,7 @@ module;
 #include <fmt/format.h>
 #include <omp.h>
 module lagrain.app;
+import lagrain.io;
 import lagrain.scene;
 import lagrain.assembly;
 import lagrain.continuation;
@@ -184,8 +185,7 @@ int work_precision(const std::string& scene_file, const std::string& out_dir) {
         const Path p = trace_path(model, options, times[0]);
         if (times[0] < 1)  // short runs are noisy: the median of three
           for (int r = 0; r < 2; ++r) trace_path(model, options, times.emplace_back());
-        std::sort(times.begin(), times.end());
-        const double seconds = times[times.size() / 2];
+        const double seconds = io::median(times);
         double error = path_error(p, ref);
         if (!p.summary.ok()) {
           error_line(fmt::format("{} at {:g} did not reach lambda_end: {}", sweep.method, setting, p.summary.message));
@@ -207,7 +207,7 @@ int work_precision(const std::string& scene_file, const std::string& out_dir) {
 
     const fs::path dir(out_dir);
     fs::create_directories(dir);
-    output::write_atomic(dir / "work-precision.csv", csv);
+    io::write_atomic(dir / "work-precision.csv", csv);
     render::Renderer renderer(1280, 720);
     render::write_png(dir / "work-precision.png", renderer.chart(chart));
 

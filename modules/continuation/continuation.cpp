@@ -941,8 +941,9 @@ class Tracer {
 
 }  // namespace
 
-Summary trace(const assembly::Model& model, const scene::PathOptions& options, const Observer& observer,
+Summary trace(const assembly::Model& model, const PathOptions& options, const Observer& observer,
               const CheckpointSink& checkpoint, const Checkpoint* resume) {
+  options.validate();
   if (options.method == scene::Method::relax) return relax(model, options, observer);
   Tracer tracer(model, options, observer, checkpoint);
   return resume ? tracer.resume(*resume) : tracer.run();

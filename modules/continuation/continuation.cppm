@@ -7,6 +7,7 @@ module;
 #include <string>
 #include <vector>
 export module lagrain.continuation;
+export import lagrain.continuation.options;
 import lagrain.scene;
 import lagrain.assembly;
 import lagrain.linalg;
@@ -113,8 +114,9 @@ struct Checkpoint {
 };
 using CheckpointSink = std::function<void(const Checkpoint&)>;
 
-// Traces the path from the reference state, or from `resume` when given.
-Summary trace(const assembly::Model& model, const scene::PathOptions& options, const Observer& observer,
+// Traces the path from the reference state, or from `resume` when given. Bad options throw
+// options::OptionError (options.validate()) before anything is done.
+Summary trace(const assembly::Model& model, const PathOptions& options, const Observer& observer,
               const CheckpointSink& checkpoint = {}, const Checkpoint* resume = nullptr);
 
 }  // namespace lagrain::continuation

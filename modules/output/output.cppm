@@ -1,21 +1,19 @@
-// lagrain.output — the run folder of the contract: model/, path.csv, states/, summary.txt.
-// Every file is written whole to a temporary name and renamed, so a killed run never leaves a
-// torn file; every double is written with 17 significant digits so it reads back exactly.
+// lagrain.output — the run folder of the contract: model/, path.csv, states/, summary.txt, and the
+// checkpoint a killed run resumes from. Every file goes through lagrain.io's atomic writer, so a
+// killed run never leaves a torn file; every double is written with 17 significant digits so it
+// reads back exactly.
 module;
+#include <cstdint>
 #include <filesystem>
+#include <stdexcept>
 #include <string>
+#include <string_view>
 #include <vector>
 export module lagrain.output;
 import lagrain.assembly;
 import lagrain.continuation;
 
 export namespace lagrain::output {
-
-// Writes text to file atomically; throws std::runtime_error naming the path on any failure.
-void write_atomic(const std::filesystem::path& file, const std::string& text);
-
-// The whole file; throws std::runtime_error naming it if it cannot be read.
-std::string read_all(const std::filesystem::path& file);
 
 // 17 significant digits: reads back to the same double.
 std::string number(double v);
@@ -25,8 +23,8 @@ std::string step_name(int step);
 
 class RunWriter {
  public:
-  // Creates dir (and its model/, states/), removes states and frames of an earlier run there,
-  // and writes model/*.csv. Throws std::runtime_error naming the path on failure.
+  // Creates dir (and its model/, states/), removes states, frames and the checkpoint of an earlier
+  // run there, and writes model/*.csv. Throws std::runtime_error naming the path on failure.
   RunWriter(const std::filesystem::path& dir, const assembly::Model& model, const std::string& scene_text);
   // Takes up an earlier run in dir at step `from`: its path.csv and broken.csv rows before that
   // step are kept, later ones dropped (the resumed path writes them again).
@@ -35,7 +33,7 @@ class RunWriter {
   void add(const continuation::Step& step);
   // Writes summary.txt (the full summary).
   void finish(const continuation::Summary& summary);
-  // Writes checkpoint.bin, from which `run --resume` goes on.
+  // Writes checkpoint.bin (framed: see read_checkpoint), from which `run --resume` goes on.
   void checkpoint(const continuation::Checkpoint& c);
   const std::filesystem::path& dir() const { return dir_; }
 
@@ -45,14 +43,45 @@ class RunWriter {
   std::string path_csv_, broken_csv_;
 };
 
+// One row of path.csv, as RunWriter writes it.
+struct PathRow {
+  int step = 0;
+  double lambda = 0, energy = 0, stretch = 0, bend = 0, slide = 0, reaction = 0;
+  int iterations = 0;
+  double residual = 0;
+  int negative_eigenvalues = 0;
+  continuation::Event event = continuation::Event::none;
+  double load_displacement = 0;
+};
+// Reads a run's path.csv; throws std::runtime_error naming the file (and line) if it is not one.
+std::vector<PathRow> read_path(const std::filesystem::path& path_csv);
+
 // A state as written in states/: current x, y and rotation per grain.
 struct State {
   std::vector<double> x, y, rotation;
 };
-// Reads DIR/checkpoint.bin; throws std::runtime_error naming the file if it is missing or not one.
-continuation::Checkpoint read_checkpoint(const std::filesystem::path& file);
-
 // Reads states/step-NNNNN.csv back (for rendering and checks); throws naming the file.
 State read_state(const std::filesystem::path& file);
+
+// checkpoint.bin: a header (magic, format version, the model's sizes and fingerprint — grains,
+// pairs, constants, constraints, loads, failure thresholds —, the payload's size and FNV-1a
+// checksum, the header's own checksum), then the payload. A checkpoint that is damaged or belongs
+// to another model is refused: CheckpointError, one line naming the file and what differs.
+class CheckpointError : public std::runtime_error {
+ public:
+  using std::runtime_error::runtime_error;
+};
+continuation::Checkpoint read_checkpoint(const std::filesystem::path& file, const assembly::Model& model);
+// The same from bytes in memory (`name` is used in messages): what read_checkpoint and the fuzzer call.
+continuation::Checkpoint parse_checkpoint(std::string_view bytes, const assembly::Model& model, std::string_view name);
+// The framed bytes of a checkpoint of `model` (what RunWriter::checkpoint writes), and the same
+// around payload bytes as they are (the fuzzer's way past the checksums to deserialize).
+std::string frame_checkpoint(const continuation::Checkpoint& c, const assembly::Model& model);
+std::string frame_payload(std::string_view payload, const assembly::Model& model);
+
+// The payload alone, unframed: every field of the Checkpoint; deserialize checks every size against
+// the bytes left before using it and throws std::runtime_error on a short or malformed payload.
+std::string serialize(const continuation::Checkpoint& c);
+continuation::Checkpoint deserialize(std::string_view bytes);
 
 }  // namespace lagrain::output

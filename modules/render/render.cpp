@@ -31,6 +31,7 @@ module;
 #include <utility>
 #include <vector>
 module lagrain.render;
+import lagrain.io;
 
 namespace lagrain::render {
 namespace {
@@ -688,26 +689,7 @@ void check_image(const Image& image, const char* who) {
 }
 
 void write_atomically(const std::filesystem::path& file, const std::vector<std::uint8_t>& bytes) {
-  std::filesystem::path temporary = file;
-  temporary += ".tmp";
-  {
-    std::ofstream out(temporary, std::ios::binary | std::ios::trunc);
-    if (out) out.write(reinterpret_cast<const char*>(bytes.data()), std::streamsize(bytes.size()));
-    if (out) out.close();
-    if (!out) {
-      const int error = errno;
-      std::error_code ignored;
-      std::filesystem::remove(temporary, ignored);
-      throw std::runtime_error(fmt::format("cannot write {}: {}", file.string(), std::strerror(error)));
-    }
-  }
-  std::error_code ec;
-  std::filesystem::rename(temporary, file, ec);
-  if (ec) {
-    std::error_code ignored;
-    std::filesystem::remove(temporary, ignored);
-    throw std::runtime_error(fmt::format("cannot write {}: {}", file.string(), ec.message()));
-  }
+  io::write_atomic(file, {reinterpret_cast<const char*>(bytes.data()), bytes.size()});  // the one atomic writer
 }
 
 // libpng reports errors by longjmp: the message is kept here, in storage without destructors.
@@ -853,8 +835,7 @@ double median_seconds(int repeats, F&& run) {
     run();
     seconds.push_back(std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count());
   }
-  std::sort(seconds.begin(), seconds.end());
-  return seconds[seconds.size() / 2];
+  return io::median(seconds);
 }
 
 }  // namespace

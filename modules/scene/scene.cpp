@@ -21,34 +21,21 @@ module;
 #include <utility>
 #include <vector>
 module lagrain.scene;
+import lagrain.options;
 
 namespace lagrain::scene {
 namespace {
 
 namespace fs = std::filesystem;
-constexpr double inf = std::numeric_limits<double>::infinity();
 
 [[noreturn]] void fail_at(std::string_view file, std::uint32_t line, std::string_view what) {
   throw SceneError(fmt::format("{}:{}: {}", file, line, what));
 }
 
-// Accepted values of a numeric key; infinite bounds are left out of messages.
-struct Range {
-  double lo = -inf, hi = inf;
-  bool lo_open = false, hi_open = false;
-
-  bool contains(double v) const { return (lo_open ? v > lo : v >= lo) && (hi_open ? v < hi : v <= hi); }
-  std::string text() const {
-    if (hi == inf) return fmt::format("{} {}", lo_open ? ">" : ">=", lo);
-    if (lo == -inf) return fmt::format("{} {}", hi_open ? "<" : "<=", hi);
-    return fmt::format("in {}{}, {}{}", lo_open ? '(' : '[', lo, hi, hi_open ? ')' : ']');
-  }
-};
-Range at_least(double lo) { return {lo, inf}; }
-Range above(double lo) { return {lo, inf, true}; }
-Range between(double lo, double hi, bool lo_open = false, bool hi_open = false) {
-  return {lo, hi, lo_open, hi_open};
-}
+using options::above;
+using options::at_least;
+using options::between;
+using options::Range;
 
 // A scene-file spelling and the enum value it stands for.
 template <class E>
@@ -242,6 +229,8 @@ class Table {
       const std::int64_t i = v->integer(range);
       if (std::cmp_greater(i, std::numeric_limits<T>::max()))
         v->fail(fmt::format("must be an integer <= {}, got {}", std::numeric_limits<T>::max(), i));
+      if (std::cmp_less(i, std::numeric_limits<T>::min()))
+        v->fail(fmt::format("must be an integer >= {}, got {}", std::numeric_limits<T>::min(), i));
       out = static_cast<T>(i);
     }
   }
@@ -395,25 +384,39 @@ Load read_load(const Table& t) {
   return l;
 }
 
+// The options' own validate() decides; its error is reported at the key's line (the table's when
+// the key is absent: a default that conflicts with a given value), in its own words.
+template <class Options>
+void validate_at(const Options& o, const Table& t) {
+  try {
+    o.validate();
+  } catch (const options::OptionError& e) {
+    const std::string_view key = std::string_view(e.key()).substr(e.key().find('.') + 1);
+    if (auto v = t.get(key)) v->fail(e.problem());
+    t.fail(fmt::format("key '{}': {}", e.key(), e.problem()));
+  }
+}
+
+// Types here, ranges in PathOptions::validate().
 PathOptions read_path(const Table& t) {
   t.allow({"method", "lambda_end", "step", "max_steps", "tolerance", "max_iterations", "target_iterations",
            "min_step", "max_step", "branch", "relax_tolerance", "relax_max_iterations"});
   PathOptions p;
   t.read("method", p.method, methods);
   t.read("lambda_end", p.lambda_end);
-  if (p.lambda_end == 0) t.get("lambda_end")->fail("must be a non-zero number, got 0");
-  t.read("step", p.step, above(0));
-  t.read("max_steps", p.max_steps, at_least(1));
-  t.read("tolerance", p.tolerance, between(0, 1, true, true));
-  t.read("max_iterations", p.max_iterations, at_least(1));
+  t.read("step", p.step);
+  t.read("max_steps", p.max_steps, {});
+  t.read("tolerance", p.tolerance);
+  t.read("max_iterations", p.max_iterations, {});
   // A small max_iterations lowers the default target instead of failing on a key nobody wrote.
-  p.target_iterations = std::min(p.target_iterations, p.max_iterations);
-  t.read("target_iterations", p.target_iterations, between(1, p.max_iterations));
-  t.read("min_step", p.min_step, between(0, 1, true, false));
-  t.read("max_step", p.max_step, at_least(1));
+  p.target_iterations = std::min(p.target_iterations, std::max(p.max_iterations, 1));
+  t.read("target_iterations", p.target_iterations, {});
+  t.read("min_step", p.min_step);
+  t.read("max_step", p.max_step);
   t.read("branch", p.branch, branches);
-  t.read("relax_tolerance", p.relax_tolerance, between(0, 1, true, true));
-  t.read("relax_max_iterations", p.relax_max_iterations, at_least(1));
+  t.read("relax_tolerance", p.relax_tolerance);
+  t.read("relax_max_iterations", p.relax_max_iterations, {});
+  validate_at(p, t);
   return p;
 }
 
@@ -422,8 +425,9 @@ RenderOptions read_render(const Table& t) {
   RenderOptions r;
   t.read("frames", r.frames);
   t.read("color", r.color, colors);
-  t.read("width", r.width, between(16, 16384));
-  t.read("height", r.height, between(16, 16384));
+  t.read("width", r.width, {});
+  t.read("height", r.height, {});
+  validate_at(r, t);
   return r;
 }
 

@@ -11,6 +11,8 @@ module;
 #include <string_view>
 #include <vector>
 export module lagrain.scene;
+export import lagrain.continuation.options;
+export import lagrain.render.options;
 
 export namespace lagrain::scene {
 
@@ -82,32 +84,13 @@ struct Load {
   double fx = 0.0, fy = 0.0, moment = 0.0;
 };
 
-enum class Method { riks, newton, relax };
-enum class Branch { switch_branch, stay };
-
-struct PathOptions {
-  Method method = Method::riks;
-  double lambda_end = 1.0;      // stop when lambda reaches it
-  double step = 0.05;           // initial arc length (newton: the lambda increment)
-  int max_steps = 400;          // converged steps at most
-  double tolerance = 1e-10;     // relative residual, see README "Convergence"
-  int max_iterations = 25;      // Newton/Riks corrector iterations per step before a cut-back
-  int target_iterations = 5;    // the step grows when fewer are needed, shrinks when more
-  double min_step = 1e-9;       // relative to `step`: cut-backs stop here and the run fails
-  double max_step = 10.0;       // relative to `step`: growth stops here
-  Branch branch = Branch::switch_branch;  // at a simple bifurcation
-  double relax_tolerance = 1e-6;      // relax: relative residual (as `tolerance`) that ends FIRE at a lambda
-  int relax_max_iterations = 1000000; // relax: FIRE iterations per lambda before the run fails
-};
-
-enum class ColorField { energy, stretch, bend, slide, rotation };
-
-struct RenderOptions {
-  bool frames = true;           // one PNG per converged step
-  ColorField color = ColorField::energy;
-  int width = 1280;
-  int height = 720;
-};
+// [path] and [render] are options of the algorithms that use them, defined beside those (with
+// their validate()); the scene names them as it always has.
+using continuation::Method;
+using continuation::Branch;
+using continuation::PathOptions;
+using render::ColorField;
+using render::RenderOptions;
 
 struct Scene {
   std::filesystem::path file;   // the scene file itself

@@ -1,0 +1,31 @@
+// lagrain.continuation.options — how a path is traced, beside the algorithms that use it: the scene
+// reader fills it from [path], commands and tests build it in code, and all of them (and trace()
+// itself) go through its one validate().
+module;
+export module lagrain.continuation.options;
+export import lagrain.options;
+
+export namespace lagrain::continuation {
+
+enum class Method { riks, newton, relax };
+enum class Branch { switch_branch, stay };
+
+struct PathOptions {
+  Method method = Method::riks;
+  double lambda_end = 1.0;      // stop when lambda reaches it; non-zero (its sign is the direction)
+  double step = 0.05;           // initial arc length (newton: the lambda increment); > 0
+  int max_steps = 400;          // converged steps at most; >= 1
+  double tolerance = 1e-10;     // relative residual, see README "Convergence"; in (0, 1)
+  int max_iterations = 25;      // Newton/Riks corrector iterations per step before a cut-back; >= 1
+  int target_iterations = 5;    // the step grows when fewer are needed, shrinks when more; in [1, max_iterations]
+  double min_step = 1e-9;       // relative to `step`: cut-backs stop here and the run fails; in (0, 1]
+  double max_step = 10.0;       // relative to `step`: growth stops here; >= 1
+  Branch branch = Branch::switch_branch;  // at a simple bifurcation
+  double relax_tolerance = 1e-6;      // relax: relative residual (as `tolerance`) that ends FIRE at a lambda; in (0, 1)
+  int relax_max_iterations = 1000000; // relax: FIRE iterations per lambda before the run fails; >= 1
+
+  // Throws options::OptionError naming the first bad key ("path.step") and what is wrong with it.
+  void validate() const;
+};
+
+}  // namespace lagrain::continuation

@@ -1,0 +1,98 @@
+// lagrain.io implementation: stdio writes with every error checked, the rename, the CSV split.
+module;
+#include <algorithm>
+#include <cerrno>
+#include <cstdint>
+#include <cstdio>
+#include <cstring>
+#include <filesystem>
+#include <fstream>
+#include <sstream>
+#include <stdexcept>
+#include <string>
+#include <string_view>
+#include <system_error>
+#include <vector>
+#include <fmt/format.h>
+module lagrain.io;
+
+namespace fs = std::filesystem;
+
+namespace lagrain::io {
+
+void write_atomic(const fs::path& file, std::string_view bytes) {
+  const fs::path tmp = file.string() + ".tmp";
+  std::FILE* f = std::fopen(tmp.c_str(), "wb");
+  if (!f) throw std::runtime_error(fmt::format("cannot write {}: {}", tmp.string(), std::strerror(errno)));
+  const bool written = std::fwrite(bytes.data(), 1, bytes.size(), f) == bytes.size();
+  const int err = errno;
+  if (std::fclose(f) != 0 || !written) {
+    const int why = written ? errno : err;
+    std::remove(tmp.c_str());
+    throw std::runtime_error(fmt::format("cannot write {}: {}", tmp.string(), std::strerror(why)));
+  }
+  std::error_code ec;
+  fs::rename(tmp, file, ec);
+  if (ec) {
+    std::remove(tmp.c_str());
+    throw std::runtime_error(fmt::format("cannot rename {} to {}: {}", tmp.string(), file.string(), ec.message()));
+  }
+}
+
+std::string read_all(const fs::path& file) {
+  std::error_code ec;
+  // Opening a directory succeeds on Linux; only the read would fail, silently.
+  if (fs::is_directory(file, ec)) throw std::runtime_error(fmt::format("cannot read {}: is a directory", file.string()));
+  std::ifstream in(file, std::ios::binary);
+  if (!in) throw std::runtime_error(fmt::format("cannot read {}", file.string()));
+  std::ostringstream s;
+  s << in.rdbuf();
+  return s.str();
+}
+
+namespace {
+std::vector<std::string> cells(const std::string& line) {
+  std::vector<std::string> out;
+  std::size_t from = 0;
+  for (std::size_t comma; (comma = line.find(',', from)) != std::string::npos; from = comma + 1)
+    out.push_back(line.substr(from, comma - from));
+  out.push_back(line.substr(from));
+  return out;
+}
+}  // namespace
+
+std::size_t Csv::column(std::string_view name) const {
+  const auto it = std::ranges::find(header, name);
+  if (it == header.end()) throw std::runtime_error(fmt::format("{}: no column '{}'", file.string(), name));
+  return static_cast<std::size_t>(it - header.begin());
+}
+
+Csv read_csv(const fs::path& file) {
+  std::istringstream in(read_all(file));
+  Csv csv;
+  csv.file = file;
+  std::string line;
+  if (!std::getline(in, line)) throw std::runtime_error(fmt::format("{}: empty, expected a header", file.string()));
+  csv.header = cells(line);
+  for (int row = 2; std::getline(in, line); ++row) {
+    if (line.empty()) continue;
+    csv.rows.push_back(cells(line));
+    if (csv.rows.back().size() != csv.header.size())
+      throw std::runtime_error(fmt::format("{}:{}: {} cells, the header has {}", file.string(), row,
+                                           csv.rows.back().size(), csv.header.size()));
+  }
+  return csv;
+}
+
+double median(std::vector<double> v) {
+  if (v.empty()) return 0;
+  std::nth_element(v.begin(), v.begin() + v.size() / 2, v.end());
+  return v[v.size() / 2];
+}
+
+std::uint64_t fnv1a(std::string_view bytes, std::uint64_t seed) {
+  for (const unsigned char c : bytes) seed = (seed ^ c) * 0x100000001b3ull;
+  return seed;
+}
+
+}  // namespace lagrain::io

@@ -1,0 +1,41 @@
+// lagrain.io — the one file layer every module writes and reads through: whole files written to a
+// temporary name and renamed (a killed run never leaves a torn file), whole files read back, CSV
+// text split into cells, and the small numeric helpers several commands share. Imports nothing,
+// so render (which knows no mechanics) and output can both use it.
+module;
+#include <cstdint>
+#include <filesystem>
+#include <string>
+#include <string_view>
+#include <vector>
+export module lagrain.io;
+
+export namespace lagrain::io {
+
+// Writes bytes to file atomically (FILE.tmp, then rename); throws std::runtime_error naming the
+// path on any failure, and leaves no temporary behind.
+void write_atomic(const std::filesystem::path& file, std::string_view bytes);
+
+// The whole file; throws std::runtime_error naming it if it cannot be read (or is a directory).
+std::string read_all(const std::filesystem::path& file);
+
+// A CSV file as text cells: the header's names and every row after it (empty lines skipped).
+struct Csv {
+  std::vector<std::string> header;
+  std::vector<std::vector<std::string>> rows;
+  // Index of a header name; throws std::runtime_error naming the file when it is missing.
+  std::size_t column(std::string_view name) const;
+  std::filesystem::path file;  // for messages
+};
+// Reads FILE; throws std::runtime_error naming the file when it cannot be read, and "FILE:LINE"
+// for a row whose cell count differs from the header's.
+Csv read_csv(const std::filesystem::path& file);
+
+// The median of v (the upper one of an even count); 0 for an empty v.
+double median(std::vector<double> v);
+
+// FNV-1a, 64 bits: a checksum and fingerprint written by hand (no dependency), chained by `seed`.
+inline constexpr std::uint64_t fnv_offset = 0xcbf29ce484222325ull;
+std::uint64_t fnv1a(std::string_view bytes, std::uint64_t seed = fnv_offset);
+
+}  // namespace lagrain::io

@@ -1,0 +1,212 @@
+// lagrain.linalg's sparse solver: CHOLMOD (supernodal LL^T, simplicial LDL^T) and Eigen's LDL^T
+// behind SparseSolver's pimpl, so no importer of lagrain.linalg sees a cholmod type.
+module;
+#include <cholmod.h>
+#include <Eigen/SparseCholesky>
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <cstddef>
+#include <limits>
+#include <memory>
+#include <stdexcept>
+#include <string>
+#include <vector>
+module lagrain.linalg;
+
+namespace lagrain::linalg {
+namespace {
+
+// Below this a pivot is zero whatever the matrix's scale (a relative test alone fails at dmax = 0).
+constexpr double kTinyPivot = 1e-300;
+
+double seconds_since(std::chrono::steady_clock::time_point t0) {
+  return std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+}
+
+// Inertia from the n pivots d(j) of an LDL^T (Sylvester): pivots within zero_pivot of the largest
+// are zero, not signs; returns the negative count and sets `zero` when one is.
+template <class D>
+int count_negative(std::size_t n, const D& d, double zero_pivot, bool& zero) {
+  double dmax = 0;
+  for (std::size_t j = 0; j < n; ++j) dmax = std::max(dmax, std::abs(d(j)));
+  int negative = 0;
+  for (std::size_t j = 0; j < n; ++j) {
+    const double v = d(j);
+    if (!std::isfinite(v) || std::abs(v) <= std::max(kTinyPivot, dmax * zero_pivot)) zero = true;
+    else if (v < 0) ++negative;
+  }
+  return negative;
+}
+
+FactorStatus status_of(int negative, bool zero) {
+  if (zero) return FactorStatus::singular;
+  return negative == 0 ? FactorStatus::positive_definite : FactorStatus::indefinite;
+}
+
+}  // namespace
+
+struct SparseSolver::Impl {
+  SolverOptions options;
+  cholmod_common common{};
+  cholmod_factor* cholesky = nullptr;  // supernodal LL^T
+  cholmod_factor* ldlt = nullptr;      // simplicial LDL^T, analysed only when first needed
+  cholmod_factor* active = nullptr;
+  cholmod_dense *x = nullptr, *y = nullptr, *e = nullptr;  // reused solve workspace
+  Eigen::SimplicialLDLT<Eigen::SparseMatrix<double>, Eigen::Upper> eigen;
+  bool eigen_analysed = false, eigen_factored = false;
+  int negative = 0;
+  SolverStats stats;
+
+  explicit Impl(SolverOptions o) : options(o) {
+    cholmod_start(&common);
+    common.print = 0;  // numerics report through FactorStatus, not stdout
+    common.quick_return_if_not_posdef = 1;  // an indefinite K goes on to LDL^T at once
+  }
+  ~Impl() {
+    cholmod_free_factor(&cholesky, &common);
+    cholmod_free_factor(&ldlt, &common);
+    cholmod_free_dense(&x, &common);
+    cholmod_free_dense(&y, &common);
+    cholmod_free_dense(&e, &common);
+    cholmod_finish(&common);
+  }
+
+  static cholmod_sparse view(const SymmetricMatrix& A) {
+    cholmod_sparse s{};
+    s.nrow = s.ncol = static_cast<std::size_t>(A.n);
+    s.nzmax = A.values.size();
+    s.p = const_cast<int*>(A.colptr.data());
+    s.i = const_cast<int*>(A.rowind.data());
+    s.x = const_cast<double*>(A.values.data());
+    s.stype = 1;  // upper triangle stored
+    s.itype = CHOLMOD_INT;
+    s.xtype = CHOLMOD_REAL;
+    s.dtype = CHOLMOD_DOUBLE;
+    s.sorted = 1;
+    s.packed = 1;
+    return s;
+  }
+
+  cholmod_factor* analyze(const SymmetricMatrix& A, int supernodal) {
+    const auto t0 = std::chrono::steady_clock::now();
+    cholmod_sparse s = view(A);
+    common.supernodal = supernodal;
+    cholmod_factor* L = cholmod_analyze(&s, &common);
+    if (!L) throw std::runtime_error("CHOLMOD analysis failed (status " + std::to_string(common.status) + ")");
+    stats.analyze_seconds += seconds_since(t0);
+    ++stats.analyses;
+    static const char* names[] = {"natural", "given", "AMD", "METIS", "NESDIS", "COLAMD", "postordered"};
+    stats.ordering = L->ordering >= 0 && L->ordering <= 6 ? names[L->ordering] : "other";
+    return L;
+  }
+
+  FactorStatus factorize_eigen(const SymmetricMatrix& A) {
+    const Eigen::Map<const Eigen::SparseMatrix<double>> K(A.n, A.n, static_cast<Eigen::Index>(A.values.size()),
+                                                          A.colptr.data(), A.rowind.data(), A.values.data());
+    if (!eigen_analysed) {
+      const auto t0 = std::chrono::steady_clock::now();
+      eigen.analyzePattern(K);
+      stats.analyze_seconds += seconds_since(t0);
+      ++stats.analyses;
+      stats.ordering = "AMD (Eigen)";
+      eigen_analysed = true;
+    }
+    const auto t1 = std::chrono::steady_clock::now();
+    eigen.factorize(K);
+    stats.factorize_seconds += seconds_since(t1);
+    ++stats.factorizations;
+    stats.used = "Eigen LDL^T";
+    const auto d = eigen.vectorD();
+    bool zero = eigen.info() != Eigen::Success;
+    negative = count_negative(static_cast<std::size_t>(d.size()), [&](std::size_t j) { return d[Eigen::Index(j)]; },
+                              options.zero_pivot, zero);
+    stats.factor_nonzeros = static_cast<double>(eigen.matrixL().nestedExpression().nonZeros()) + A.n;
+    active = nullptr;
+    eigen_factored = true;
+    return status_of(negative, zero);
+  }
+
+  FactorStatus factorize(const SymmetricMatrix& A) {
+    if (options.backend == Backend::eigen) return factorize_eigen(A);
+    cholmod_sparse s = view(A);
+    if (options.backend == Backend::automatic && !cholesky && !ldlt) {
+      cholmod_factor* L = analyze(A, CHOLMOD_AUTO);
+      (L->is_super ? cholesky : ldlt) = L;  // a simplicial choice is used as the LDL^T itself
+    }
+    if (options.backend == Backend::supernodal && !cholesky) cholesky = analyze(A, CHOLMOD_SUPERNODAL);
+    if (cholesky && options.backend != Backend::simplicial) {
+      const auto t1 = std::chrono::steady_clock::now();
+      common.final_ll = 1;
+      cholmod_factorize(&s, cholesky, &common);
+      stats.factorize_seconds += seconds_since(t1);  // counted whether or not it succeeds
+      ++stats.factorizations;
+      if (common.status == CHOLMOD_OK && cholesky->minor == cholesky->n) {
+        stats.factor_nonzeros = common.lnz;
+        stats.used = "supernodal LL^T";
+        active = cholesky;
+        negative = 0;
+        return FactorStatus::positive_definite;
+      }
+      ++stats.fallbacks;  // not positive definite: a second factorisation follows
+    }
+    // Not positive definite (or asked for): LDL^T without pivoting; D's signs give the inertia.
+    if (!ldlt) ldlt = analyze(A, CHOLMOD_SIMPLICIAL);
+    const auto t1 = std::chrono::steady_clock::now();
+    common.final_ll = 0;
+    cholmod_factorize(&s, ldlt, &common);
+    stats.factorize_seconds += seconds_since(t1);
+    ++stats.factorizations;
+    stats.factor_nonzeros = common.lnz;
+    stats.used = "simplicial LDL^T";
+    active = ldlt;
+    const int* Lp = static_cast<const int*>(ldlt->p);
+    const double* Lx = static_cast<const double*>(ldlt->x);
+    // CHOLMOD stops at an exact zero pivot: the pivots after it were not computed.
+    bool zero = ldlt->minor < ldlt->n || (common.status != CHOLMOD_OK && common.status != CHOLMOD_NOT_POSDEF);
+    // Simplicial LDL^T keeps D on L's diagonal.
+    negative = count_negative(ldlt->minor, [&](std::size_t j) { return Lx[Lp[j]]; }, options.zero_pivot, zero);
+    return status_of(negative, zero);
+  }
+
+  SolveStatus solve(const std::vector<double>& b, std::vector<double>& out) {
+    const auto t0 = std::chrono::steady_clock::now();
+    const auto fail = [&](SolveStatus why) {
+      out.assign(b.size(), std::numeric_limits<double>::quiet_NaN());
+      return why;
+    };
+    if (options.backend == Backend::eigen) {
+      if (!eigen_factored) return fail(SolveStatus::no_factor);
+      const Eigen::Map<const Eigen::VectorXd> B(b.data(), static_cast<Eigen::Index>(b.size()));
+      out.resize(b.size());
+      Eigen::Map<Eigen::VectorXd>(out.data(), static_cast<Eigen::Index>(out.size())) = eigen.solve(B);
+    } else {
+      if (!active) return fail(SolveStatus::no_factor);
+      cholmod_dense B{};
+      B.nrow = B.nzmax = B.d = b.size();
+      B.ncol = 1;
+      B.x = const_cast<double*>(b.data());
+      B.xtype = CHOLMOD_REAL;
+      B.dtype = CHOLMOD_DOUBLE;
+      if (!cholmod_solve2(CHOLMOD_A, active, &B, nullptr, &x, nullptr, &y, &e, &common) || !x || x->nrow != b.size())
+        return fail(SolveStatus::failed);
+      const double* xs = static_cast<const double*>(x->x);
+      out.assign(xs, xs + b.size());
+    }
+    stats.solve_seconds += seconds_since(t0);
+    ++stats.solves;
+    return SolveStatus::ok;
+  }
+};
+
+SparseSolver::SparseSolver(SolverOptions options) {
+  options.validate();
+  impl_ = std::make_unique<Impl>(options);
+}
+SparseSolver::~SparseSolver() = default;
+FactorStatus SparseSolver::factorize(const SymmetricMatrix& A) { return impl_->factorize(A); }
+int SparseSolver::negative_eigenvalues() const { return impl_->negative; }
+SolveStatus SparseSolver::solve(const std::vector<double>& b, std::vector<double>& x) { return impl_->solve(b, x); }
+const SolverStats& SparseSolver::stats() const { return impl_->stats; }
+
+}  // namespace lagrain::linalg

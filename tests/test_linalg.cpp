@@ -1,0 +1,156 @@
+// lagrain.linalg against a dense Gaussian elimination written here: every backend solves the same
+// systems, an indefinite matrix goes from the supernodal Cholesky to LDL^T (two factorisations,
+// both timed), the inertia of a matrix whose eigenvalues are known in closed form, and the
+// singular and not-factorised statuses.
+#include <catch2/catch.hpp>
+#include <cmath>
+#include <numbers>
+#include <utility>
+#include <vector>
+import lagrain.linalg;
+
+using namespace lagrain;
+using linalg::Backend;
+
+namespace {
+
+constexpr Backend kAll[] = {Backend::automatic, Backend::supernodal, Backend::simplicial, Backend::eigen};
+
+// Upper triangle of a dense symmetric matrix, in compressed columns.
+linalg::SymmetricMatrix sparse(const std::vector<std::vector<double>>& A) {
+  linalg::SymmetricMatrix S;
+  S.n = static_cast<int>(A.size());
+  S.colptr.push_back(0);
+  for (int j = 0; j < S.n; ++j) {
+    for (int i = 0; i <= j; ++i)
+      if (A[i][j] != 0 || i == j) S.rowind.push_back(i), S.values.push_back(A[i][j]);
+    S.colptr.push_back(static_cast<int>(S.rowind.size()));
+  }
+  return S;
+}
+
+// x = A^-1 b by Gaussian elimination with partial pivoting.
+std::vector<double> dense_solve(std::vector<std::vector<double>> A, std::vector<double> b) {
+  const std::size_t n = b.size();
+  for (std::size_t k = 0; k < n; ++k) {
+    std::size_t p = k;
+    for (std::size_t i = k + 1; i < n; ++i)
+      if (std::abs(A[i][k]) > std::abs(A[p][k])) p = i;
+    std::swap(A[k], A[p]), std::swap(b[k], b[p]);
+    for (std::size_t i = k + 1; i < n; ++i) {
+      const double f = A[i][k] / A[k][k];
+      for (std::size_t j = k; j < n; ++j) A[i][j] -= f * A[k][j];
+      b[i] -= f * b[k];
+    }
+  }
+  std::vector<double> x(n);
+  for (std::size_t k = n; k-- > 0;) {
+    double s = b[k];
+    for (std::size_t j = k + 1; j < n; ++j) s -= A[k][j] * x[j];
+    x[k] = s / A[k][k];
+  }
+  return x;
+}
+
+// tridiag(-1, d, -1) of size n: eigenvalues d - 2 cos(k pi / (n + 1)), k = 1..n.
+std::vector<std::vector<double>> tridiagonal(int n, double d) {
+  std::vector<std::vector<double>> A(n, std::vector<double>(n, 0.0));
+  for (int i = 0; i < n; ++i) {
+    A[i][i] = d;
+    if (i + 1 < n) A[i][i + 1] = A[i + 1][i] = -1;
+  }
+  return A;
+}
+
+// A denser SPD matrix: a 2D grid Laplacian plus a shift, and a long-range coupling.
+std::vector<std::vector<double>> grid(int side) {
+  const int n = side * side;
+  std::vector<std::vector<double>> A(n, std::vector<double>(n, 0.0));
+  for (int i = 0; i < n; ++i) {
+    A[i][i] = 4.5 + 0.01 * i;
+    if (i % side + 1 < side) A[i][i + 1] = A[i + 1][i] = -1;
+    if (i + side < n) A[i][i + side] = A[i + side][i] = -1;
+  }
+  A[0][n - 1] = A[n - 1][0] = 0.3;
+  return A;
+}
+
+std::vector<double> rhs(std::size_t n) {
+  std::vector<double> b(n);
+  for (std::size_t i = 0; i < n; ++i) b[i] = std::sin(1.0 + 0.7 * static_cast<double>(i));
+  return b;
+}
+
+double max_diff(const std::vector<double>& a, const std::vector<double>& b) {
+  double d = 0;
+  for (std::size_t i = 0; i < a.size(); ++i) d = std::max(d, std::abs(a[i] - b[i]));
+  return d;
+}
+
+}  // namespace
+
+TEST_CASE("EveryBackendSolvesAsTheDenseEliminationDoes") {
+  for (const auto& A : {grid(7), tridiagonal(30, 1.2)}) {  // positive definite, then indefinite
+    const auto b = rhs(A.size());
+    const auto expected = dense_solve(A, b);
+    for (const Backend backend : kAll) {
+      INFO(linalg::backend_name(backend) << ", n = " << A.size());
+      linalg::SparseSolver solver({backend});
+      REQUIRE(solver.factorize(sparse(A)) != linalg::FactorStatus::singular);
+      std::vector<double> x;
+      REQUIRE(solver.solve(b, x) == linalg::SolveStatus::ok);
+      CHECK(max_diff(x, expected) < 1e-11);
+    }
+  }
+}
+
+TEST_CASE("AnIndefiniteMatrixFallsBackFromCholeskyToLdltCountingBothFactorisations") {
+  // tridiag(-1, 1.2, -1), n = 10: eigenvalues 1.2 - 2 cos(k pi / 11) < 0 for k = 1, 2, 3.
+  const auto A = sparse(tridiagonal(10, 1.2));
+  int negative = 0;
+  for (int k = 1; k <= 10; ++k) negative += 1.2 - 2 * std::cos(k * std::numbers::pi / 11) < 0;
+  REQUIRE(negative == 3);
+  linalg::SparseSolver solver({Backend::supernodal});
+  REQUIRE(solver.factorize(A) == linalg::FactorStatus::indefinite);
+  CHECK(solver.negative_eigenvalues() == 3);
+  CHECK(solver.stats().factorizations == 2);  // the failed LL^T attempt and the LDL^T
+  CHECK(solver.stats().fallbacks == 1);
+  CHECK(solver.stats().used == "simplicial LDL^T");
+  // A positive definite matrix of the same pattern afterwards: one Cholesky, no fallback.
+  REQUIRE(solver.factorize(sparse(tridiagonal(10, 2.5))) == linalg::FactorStatus::positive_definite);
+  CHECK(solver.stats().factorizations == 3);
+  CHECK(solver.stats().fallbacks == 1);
+  CHECK(solver.stats().used == "supernodal LL^T");
+  CHECK(solver.negative_eigenvalues() == 0);
+}
+
+TEST_CASE("TheInertiaOfAKnownIndefiniteMatrixFromEveryBackend") {
+  // tridiag(-1, d, -1), n = 40, d = 0.3: negative where 2 cos(k pi / 41) > 0.3.
+  const int n = 40;
+  const double d = 0.3;
+  int negative = 0;
+  for (int k = 1; k <= n; ++k) negative += d - 2 * std::cos(k * std::numbers::pi / (n + 1)) < 0;
+  REQUIRE(negative > 5);
+  REQUIRE(negative < n);
+  for (const Backend backend : kAll) {
+    INFO(linalg::backend_name(backend));
+    linalg::SparseSolver solver({backend});
+    CHECK(solver.factorize(sparse(tridiagonal(n, d))) == linalg::FactorStatus::indefinite);
+    CHECK(solver.negative_eigenvalues() == negative);
+  }
+}
+
+TEST_CASE("ASingularMatrixIsReportedAndSolveBeforeFactorizeIsAStatus") {
+  // [[1, 1], [1, 1]] beside a positive 2 x 2 block: the LDL^T pivot 1 - 1 is exactly zero.
+  const std::vector<std::vector<double>> A = {{1, 1, 0, 0}, {1, 1, 0, 0}, {0, 0, 2, -1}, {0, 0, -1, 2}};
+  for (const Backend backend : kAll) {
+    INFO(linalg::backend_name(backend));
+    linalg::SparseSolver solver({backend});
+    std::vector<double> x;
+    CHECK(solver.solve(rhs(4), x) == linalg::SolveStatus::no_factor);
+    CHECK(x.size() == 4);
+    CHECK(std::isnan(x[0]));
+    CHECK(solver.factorize(sparse(A)) == linalg::FactorStatus::singular);
+    CHECK(solver.negative_eigenvalues() == 0);
+  }
+}
