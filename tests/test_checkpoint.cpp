@@ -218,3 +218,12 @@ TEST_CASE("TheCheckpointPayloadChecksEverySizeBeforeUse") {
   REQUIRE_THROWS_WITH(output::parse_checkpoint(output::frame_checkpoint(c, s.model), s.model, "c.bin"),
                       Contains("prescribed unknowns out of range"));
 }
+
+TEST_CASE("TheCheckpointFuzzerSeedsAreSoundCheckpointsOfItsScene") {
+  // tests/fuzz/checkpoint/: checkpoint.bin as `lagrain run scene.toml` writes it, payload.bin its
+  // payload; when the format changes, write them again that way, or the fuzzer starts from noise.
+  const fs::path seeds = fs::path(LAGRAIN_SOURCE_DIR) / "tests" / "fuzz" / "checkpoint";
+  const auto model = assembly::build_model(scene::load_scene(seeds / "scene.toml"));
+  CHECK_NOTHROW(output::read_checkpoint(seeds / "checkpoint.bin", model));
+  CHECK_NOTHROW(output::parse_checkpoint(output::frame_payload(testing::read(seeds / "payload.bin"), model), model, "seed"));
+}
