@@ -73,8 +73,22 @@ TEST_CASE("RelaxReachesTheExactUniformStretchToItsTolerance") {
       REQUIRE(s.reaction == Approx(reaction).epsilon(10 * tolerance).margin(1e-300));
       REQUIRE(s.energy() == Approx(energy).epsilon(10 * tolerance).margin(1e-300));
       REQUIRE(s.negative_eigenvalues == 0);
-      REQUIRE(s.iterations >= 0);
+      // FIRE iterations at this lambda: none at the unloaded reference, at least one after each
+      // lambda step (which leaves a residual above the tolerance: the history's first entry).
+      REQUIRE(s.history.back() == Approx(s.residual).margin(1e-300));
+      if (s.step == 0) {
+        REQUIRE(s.history.size() == 1);
+        REQUIRE(s.iterations == 0);
+      } else {
+        REQUIRE(s.history.size() == 2);
+        REQUIRE(s.history.front() > tolerance);
+        REQUIRE(s.iterations >= 1);
+      }
+      REQUIRE(s.iterations <= o.relax_max_iterations);
     }
+    int iterations = 0;
+    for (const auto& s : t.steps) iterations += s.iterations;
+    REQUIRE(iterations == t.summary.iterations);  // the summary counts the same iterations
   }
 }
 

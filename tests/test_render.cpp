@@ -1,6 +1,7 @@
 // lagrain.render: frames, charts, PNG and APNG files, checked on pixels and bytes.
 #include <catch2/catch.hpp>
 
+#include <algorithm>
 #include <array>
 #include <cmath>
 #include <cstdint>
@@ -11,6 +12,7 @@
 #include <numbers>
 #include <string>
 #include <vector>
+#include <zlib.h>
 import lagrain.render;
 import lagrain.testing;
 
@@ -300,6 +302,51 @@ TEST_CASE("ApngHasAnimationChunksAndAPlainFirstFrame", "[render]") {
   const Image first = read_png(file);  // libpng without APNG support reads the first frame
   CHECK(first.width == 160);
   CHECK(first.rgb == frames[0].rgb);
+
+  // Every frame decoded: each fcTL rectangle's fdAT data is a PNG stream of its own (IHDR of the
+  // rectangle, the data as IDAT), read by libpng and put on the canvas (dispose none, blend source);
+  // after each frame the canvas is that frame, pixel for pixel.
+  Image canvas = first;
+  std::size_t decoded = 1;
+  std::array<std::uint32_t, 4> rect{};  // width, height, x0, y0 of the last fcTL
+  const auto chunk = [](std::vector<std::uint8_t>& png, const char* type, const std::uint8_t* data, std::size_t n) {
+    for (int shift = 24; shift >= 0; shift -= 8) png.push_back(std::uint8_t(n >> shift));
+    const std::size_t start = png.size();
+    png.insert(png.end(), type, type + 4);
+    png.insert(png.end(), data, data + n);
+    const auto crc = std::uint32_t(crc32(0, png.data() + start, uInt(png.size() - start)));
+    for (int shift = 24; shift >= 0; shift -= 8) png.push_back(std::uint8_t(crc >> shift));
+  };
+  for (std::size_t at = 8, frame_of_fdat = 0; at + 12 <= b.size();) {
+    const std::uint32_t length = be32(b, at);
+    const std::string type(b.begin() + at + 4, b.begin() + at + 8);
+    if (type == "fcTL")
+      for (int k = 0; k < 4; ++k) rect[k] = be32(b, at + 12 + 4 * k);
+    if (type == "fdAT") {
+      ++frame_of_fdat;
+      INFO("frame " << frame_of_fdat << ": " << rect[0] << "x" << rect[1] << " at " << rect[2] << "," << rect[3]);
+      REQUIRE(rect[2] + rect[0] <= 160u);
+      REQUIRE(rect[3] + rect[1] <= std::uint32_t(frames[0].height));
+      std::vector<std::uint8_t> png = {0x89, 'P', 'N', 'G', '\r', '\n', 0x1a, '\n'}, ihdr;
+      for (const std::uint32_t v : {rect[0], rect[1]})
+        for (int shift = 24; shift >= 0; shift -= 8) ihdr.push_back(std::uint8_t(v >> shift));
+      ihdr.insert(ihdr.end(), {8, 2, 0, 0, 0});
+      chunk(png, "IHDR", ihdr.data(), ihdr.size());
+      chunk(png, "IDAT", b.data() + at + 12, length - 4);  // fdAT: a sequence number, then IDAT's data
+      chunk(png, "IEND", nullptr, 0);
+      const fs::path part = scratch_dir() / "anim-part.png";
+      std::ofstream(part, std::ios::binary).write(reinterpret_cast<const char*>(png.data()), std::streamsize(png.size()));
+      const Image piece = read_png(part);
+      REQUIRE(piece.width == int(rect[0]));
+      for (std::uint32_t y = 0; y < rect[1]; ++y)
+        std::copy_n(piece.rgb.begin() + 3 * y * rect[0], 3 * rect[0],
+                    canvas.rgb.begin() + 3 * ((rect[3] + y) * 160 + rect[2]));
+      CHECK(canvas.rgb == frames[frame_of_fdat].rgb);
+      ++decoded;
+    }
+    at += 12 + length;
+  }
+  CHECK(decoded == frames.size());
   CHECK_THROWS_AS(write_apng(file, {frames[0], Image{2, 2, std::vector<std::uint8_t>(12)}}, 100), std::invalid_argument);
 }
 
