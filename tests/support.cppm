@@ -45,6 +45,9 @@ inline scene::Constraint constrain(scene::SelectKind kind, std::vector<long> ids
   return c;
 }
 
+// The scenes' most common constraint, as TOML: the bottom row clamped (a fixture shared, not retyped).
+inline const std::string clamped_bottom = "[[constraint]]\nselect = \"bottom\"\nux = 0.0\nuy = 0.0\nrotation = 0.0\n";
+
 // A scratch folder of this test process: concurrent test processes (ctest -j, two checkouts on one
 // machine) never share one.
 inline std::filesystem::path scratch(const std::string& name) {

@@ -31,15 +31,10 @@ std::string packing(int rows) {
   return csv;
 }
 
-constexpr const char* kScene = R"([grains]
+const std::string kScene = R"([grains]
 lattice = "file"
 file = "packing.csv"
-[[constraint]]
-select = "bottom"
-ux = 0.0
-uy = 0.0
-rotation = 0.0
-[[constraint]]
+)" + lagrain::testing::clamped_bottom + R"([[constraint]]
 select = "top"
 ux = 0.5
 uy = 0.0

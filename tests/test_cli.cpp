@@ -32,12 +32,7 @@ const std::string good_scene = R"(title = "a small shear"
 [grains]
 nx = 4
 ny = 3
-[[constraint]]
-select = "bottom"
-ux = 0.0
-uy = 0.0
-rotation = 0.0
-[[constraint]]
+)" + lagrain::testing::clamped_bottom + R"([[constraint]]
 select = "top"
 ux = 0.5
 uy = 0.0
@@ -269,12 +264,7 @@ ny = 10
 fields = ["a", "b", "c"]
 amplitude = 0.3
 seed = 5
-[[constraint]]
-select = "bottom"
-ux = 0.0
-uy = 0.0
-rotation = 0.0
-[[constraint]]
+)" + lagrain::testing::clamped_bottom + R"([[constraint]]
 select = "top"
 ux = 1.5
 uy = -0.2

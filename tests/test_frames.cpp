@@ -29,7 +29,7 @@ using Rgb = std::array<std::uint8_t, 3>;
 constexpr double kPi = 3.141592653589793;
 
 // A chain of 5 grains, grain 0 clamped, grain 4 turned by pi: a half ring, every rotation in [0, pi].
-const char* const kHalfRing = R"(title = "half ring"
+const std::string kHalfRing = R"(title = "half ring"
 [grains]
 nx = 5
 ny = 1
@@ -53,7 +53,7 @@ height = 200
 )";
 
 // A small sheared hexagonal block with scattered pairs: many grains, bonds and colours per frame.
-const char* const kShearedBlock = R"([grains]
+const std::string kShearedBlock = R"([grains]
 lattice = "hexagonal"
 nx = 6
 ny = 4
@@ -61,12 +61,7 @@ ny = 4
 fields = ["a", "b", "c"]
 amplitude = 0.5
 seed = 7
-[[constraint]]
-select = "bottom"
-ux = 0.0
-uy = 0.0
-rotation = 0.0
-[[constraint]]
+)" + lagrain::testing::clamped_bottom + R"([[constraint]]
 select = "top"
 ux = 1.5
 uy = 0.0
@@ -99,12 +94,8 @@ std::string bytes(const fs::path& file) {
 
 // The `step` column of path.csv.
 std::vector<int> path_steps(const fs::path& run) {
-  std::ifstream in(run / "path.csv");
-  REQUIRE(in.good());
-  std::string line;
-  std::getline(in, line);
   std::vector<int> steps;
-  while (std::getline(in, line)) steps.push_back(std::stoi(line.substr(0, line.find(','))));
+  for (const auto& row : output::read_path(run / "path.csv")) steps.push_back(row.step);
   return steps;
 }
 

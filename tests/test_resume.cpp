@@ -27,7 +27,7 @@ namespace {
 
 // Long enough to be caught mid-path: a sheared, scattered membrane with small even steps, whose
 // bonds fail along the way (so pins and broken pairs are part of what is resumed).
-constexpr const char* kScene = R"(
+const std::string kScene = R"(
 [grains]
 lattice = "hexagonal"
 nx = 24
@@ -42,12 +42,7 @@ slide = 0.06
 fields = ["slide"]
 amplitude = 0.4
 seed = 5
-[[constraint]]
-select = "bottom"
-ux = 0.0
-uy = 0.0
-rotation = 0.0
-[[constraint]]
+)" + lagrain::testing::clamped_bottom + R"([[constraint]]
 select = "top"
 ux = 2.0
 uy = 0.0
@@ -60,12 +55,7 @@ max_steps = 2000
 frames = false
 )";
 
-std::string slurp(const fs::path& f) {
-  std::ifstream in(f, std::ios::binary);
-  std::ostringstream s;
-  s << in.rdbuf();
-  return s.str();
-}
+using testing::read;
 
 int lines(const fs::path& f) {
   std::ifstream in(f);
@@ -118,12 +108,12 @@ void require_whole(const fs::path& out) {
 }
 
 void require_same_run(const fs::path& a, const fs::path& b) {
-  REQUIRE(slurp(a / "path.csv") == slurp(b / "path.csv"));
-  REQUIRE(slurp(a / "model" / "broken.csv") == slurp(b / "model" / "broken.csv"));
+  REQUIRE(read(a / "path.csv") == read(b / "path.csv"));
+  REQUIRE(read(a / "model" / "broken.csv") == read(b / "model" / "broken.csv"));
   std::size_t states = 0;
   for (const auto& e : fs::directory_iterator(a / "states")) {
     INFO(e.path().filename());
-    REQUIRE(slurp(e.path()) == slurp(b / "states" / e.path().filename()));
+    REQUIRE(read(e.path()) == read(b / "states" / e.path().filename()));
     ++states;
   }
   REQUIRE(states == static_cast<std::size_t>(std::distance(fs::directory_iterator(b / "states"), {})));
@@ -164,7 +154,7 @@ TEST_CASE("CtrlCStopsAfterTheCurrentStepAndTheRunCanBeResumed") {
   REQUIRE(WEXITSTATUS(status) == 1);  // stopped early, said why, kept everything
   require_whole(dir / "stopped");
   REQUIRE(fs::exists(dir / "stopped" / "summary.txt"));
-  REQUIRE(slurp(dir / "stopped" / "summary.txt").find("stopped") != std::string::npos);
+  REQUIRE(read(dir / "stopped" / "summary.txt").find("stopped") != std::string::npos);
   REQUIRE(app::run(scene.string(), (dir / "stopped").string(), {.quiet = true, .resume = true}) == 0);
   require_same_run(dir / "whole", dir / "stopped");
 }
@@ -178,8 +168,8 @@ TEST_CASE("ResumeRefusesAFolderOfAnotherScene") {
   std::ofstream(dir / "b.toml") << "[grains]\nnx = 5\n[[constraint]]\nselect = 'left'\nux = 0\nuy = 0\nrotation = 0\n"
                                    "[[constraint]]\nselect = 'right'\nux = 0.1\n[render]\nframes = false\n";
   REQUIRE(app::run((dir / "a.toml").string(), (dir / "out").string(), {.quiet = true}) == 0);
-  const std::string before = slurp(dir / "out" / "path.csv");
+  const std::string before = read(dir / "out" / "path.csv");
   REQUIRE(app::run((dir / "b.toml").string(), (dir / "out").string(), {.quiet = true, .resume = true}) == 2);
-  REQUIRE(slurp(dir / "out" / "path.csv") == before);
+  REQUIRE(read(dir / "out" / "path.csv") == before);
   REQUIRE(app::run((dir / "a.toml").string(), (dir / "nothing").string(), {.quiet = true, .resume = true}) == 2);
 }

@@ -13,6 +13,7 @@
 import lagrain.energies;
 import lagrain.linalg;
 import lagrain.app;
+import lagrain.io;
 import lagrain.testing;
 
 namespace fs = std::filesystem;
@@ -22,22 +23,14 @@ namespace {
 
 using Table = std::vector<std::map<std::string, std::string>>;
 
+// Rows by column name, through the one CSV reader (which checks every row's cell count).
 Table read_csv(const fs::path& file) {
-  std::ifstream in(file);
-  REQUIRE(in.good());
-  std::string line;
-  std::getline(in, line);
-  std::vector<std::string> header;
-  std::stringstream hs(line);
-  for (std::string h; std::getline(hs, h, ',');) header.push_back(h);
+  const io::Csv csv = io::read_csv(file);
   Table t;
-  while (std::getline(in, line)) {
-    std::stringstream ls(line);
+  for (const auto& cells : csv.rows) {
     std::map<std::string, std::string> row;
-    std::size_t c = 0;
-    for (std::string v; std::getline(ls, v, ','); ++c) row[header.at(c)] = v;
-    REQUIRE(c == header.size());
-    t.push_back(row);
+    for (std::size_t c = 0; c < cells.size(); ++c) row[csv.header[c]] = cells[c];
+    t.push_back(std::move(row));
   }
   return t;
 }
@@ -75,12 +68,7 @@ c = 0.7
 fields = ["a", "b", "c"]
 amplitude = 0.4
 seed = 3
-[[constraint]]
-select = "bottom"
-ux = 0.0
-uy = 0.0
-rotation = 0.0
-[[constraint]]
+)" + lagrain::testing::clamped_bottom + R"([[constraint]]
 select = "top"
 ux = 2.0
 uy = -0.5

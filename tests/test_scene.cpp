@@ -41,7 +41,7 @@ void check_errors(const std::vector<std::pair<std::string, std::string>>& cases)
 
 using lagrain::testing::TempDir;
 
-const char* const example_scene = R"(title = "In-plane shear of a square-packed membrane"
+const std::string example_scene = R"(title = "In-plane shear of a square-packed membrane"
 [grains]
 lattice = "square"
 nx = 20
@@ -51,12 +51,7 @@ radius = 0.5
 a = 1.0
 b = 0.1
 c = 0.5
-[[constraint]]
-select = "bottom"
-ux = 0.0
-uy = 0.0
-rotation = 0.0
-[[constraint]]
+)" + lagrain::testing::clamped_bottom + R"([[constraint]]
 select = "top"
 ux = 1.0
 [path]

@@ -72,21 +72,25 @@ std::vector<Snapshot> written_steps(const fs::path& dir, const assembly::Model& 
 
 }  // namespace
 
+bool load(const std::string& scene_file, scene::Scene& sc, assembly::Model& model) {
+  try {
+    sc = scene::load_scene(scene_file);
+    model = assembly::build_model(sc);
+    return true;
+  } catch (const scene::SceneError& e) {
+    error_line(e.what());
+  } catch (const std::exception& e) {  // e.g. out of memory while building: still refused, not a crash
+    error_line(fmt::format("{}: cannot build the model: {}", scene_file, e.what()));
+  }
+  return false;
+}
+
 int run(const std::string& scene_file, const std::string& out_dir, const RunOptions& options) {
   const bool quiet = options.quiet;
   // 1. Read and validate everything before touching the output folder.
   scene::Scene sc;
   assembly::Model model;
-  try {
-    sc = scene::load_scene(scene_file);
-    model = assembly::build_model(sc);
-  } catch (const scene::SceneError& e) {
-    error_line(e.what());
-    return 2;
-  } catch (const std::exception& e) {  // e.g. out of memory while building: still refused, not a crash
-    error_line(fmt::format("{}: cannot build the model: {}", scene_file, e.what()));
-    return 2;
-  }
+  if (!load(scene_file, sc, model)) return 2;
   const bool frames = sc.render.frames && options.frames;
   // A resumed run must be the same scene: the folder's copy of it says.
   continuation::Checkpoint checkpoint;

@@ -49,6 +49,8 @@ namespace lagrain::app {
 
 // "lagrain: WHAT" on stderr: the one line of a failure.
 void error_line(const std::string& what);
+// Reads the scene and builds its model; on any failure prints its one line and returns false (exit 2).
+bool load(const std::string& scene_file, scene::Scene& sc, assembly::Model& model);
 
 // What the pictures of a run need of each step.
 struct Snapshot {

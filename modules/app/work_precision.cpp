@@ -109,13 +109,7 @@ double seconds_at(const std::vector<Point>& pts, double target) {
 int work_precision(const std::string& scene_file, const std::string& out_dir) {
   scene::Scene sc;
   assembly::Model model;
-  try {
-    sc = scene::load_scene(scene_file);
-    model = assembly::build_model(sc);
-  } catch (const scene::SceneError& e) {
-    error_line(e.what());
-    return 2;
-  }
+  if (!load(scene_file, sc, model)) return 2;
   // One thread: at this size threads only add a barrier per colour, which stalls whenever other work
   // shares the cores and would time the machine's load rather than the methods.
   omp_set_num_threads(1);
