@@ -49,6 +49,7 @@ target_sources(lagrain_core PUBLIC FILE_SET CXX_MODULES BASE_DIRS modules FILES
   modules/continuation/options.cppm
   modules/render/options.cppm
   modules/scene/scene.cppm
+  modules/scene/reader.cppm
   modules/geometry/geometry.cppm
   modules/energies/energies.cppm
   modules/linalg/linalg.cppm

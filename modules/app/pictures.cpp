@@ -118,6 +118,7 @@ render::Chart energy_chart(const std::vector<Snapshot>& steps) {
 
 void draw_run(const fs::path& dir, const scene::Scene& sc, const assembly::Model& m, const std::vector<Snapshot>& steps,
               bool frames, bool progress) {
+  sc.render.validate();  // a scene built in code has not been through the reader
   render::Renderer renderer(sc.render.width, sc.render.height);
   render::write_png(dir / "path.png", renderer.chart(path_chart(sc, m, steps)));
   render::write_png(dir / "energy.png", renderer.chart(energy_chart(steps)));

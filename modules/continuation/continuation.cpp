@@ -8,6 +8,7 @@ module;
 #include <utility>
 #include <vector>
 #include <fmt/format.h>
+#include <omp.h>
 module lagrain.continuation;
 import lagrain.energies;
 
@@ -57,12 +58,15 @@ std::string Summary::full() const {
   row("lambda_end", fmt::format("{:.17g}", lambda_end));
   row("step", fmt::format("{:.17g}", initial_step));
   row("tolerance", fmt::format("{:.3g}", tolerance));
+  row("linear solver", solver_asked);
+  row("threads", fmt::format("{}", threads));
   s += "\nDone\n";
   row("converged steps", fmt::format("{}", steps));
   row("final lambda", fmt::format("{:.17g}", final_lambda));
   row("corrector iterations", fmt::format("{}", iterations));
   row("cut-backs", fmt::format("{}", cutbacks));
   row("factorisations / solves", fmt::format("{} / {}", factorizations, solves));
+  row("factorisation used", fmt::format("{} (last); {} LL^T attempts fell back to LDL^T", solver_used, fallbacks));
   row("ordering", ordering);
   row("factor non-zeros", fmt::format("{:.0f}", factor_nonzeros));
   s += "\nTime (seconds)\n";
@@ -97,6 +101,8 @@ Summary describe(const assembly::Model& model, const scene::PathOptions& options
   s.lambda_end = options.lambda_end;
   s.tolerance = options.tolerance;
   s.initial_step = options.step;
+  s.solver_asked = linalg::backend_name(linalg::SolverOptions{}.backend);  // trace's solvers take the defaults
+  s.threads = omp_get_max_threads();
   return s;
 }
 
@@ -115,6 +121,8 @@ void take_solver_stats(Summary& s, const linalg::SolverStats& st) {
   s.solves = st.solves;
   s.factor_nonzeros = st.factor_nonzeros;
   s.ordering = st.ordering;
+  s.solver_used = st.used;
+  s.fallbacks = st.fallbacks;
 }
 
 double load_displacement(const assembly::Model& model, const std::vector<double>& u) {
@@ -249,14 +257,7 @@ class Tracer {
 
   // Assembler, solver and norm weights for the current free/prescribed split (again after pinning).
   void rebuild() {
-    if (solver_) {
-      const auto& st = solver_->stats();
-      past_.analyze_seconds += st.analyze_seconds;
-      past_.factorize_seconds += st.factorize_seconds;
-      past_.solve_seconds += st.solve_seconds;
-      past_.factorizations += st.factorizations;
-      past_.solves += st.solves;
-    }
+    if (solver_) past_.add(solver_->stats());
     asm_ = std::make_unique<assembly::Assembler>(m_);
     solver_ = std::make_unique<linalg::SparseSolver>();
     weight_ = free_weights(m_);
@@ -908,12 +909,8 @@ class Tracer {
   Summary finish(Termination t, std::string message) {
     summary_.termination = t;
     summary_.message = std::move(message);
-    linalg::SolverStats st = solver_->stats();  // plus those of solvers replaced after pinning
-    st.analyze_seconds += past_.analyze_seconds;
-    st.factorize_seconds += past_.factorize_seconds;
-    st.solve_seconds += past_.solve_seconds;
-    st.factorizations += past_.factorizations;
-    st.solves += past_.solves;
+    linalg::SolverStats st = past_;  // those of solvers replaced after pinning, plus this one's
+    st.add(solver_->stats());
     take_solver_stats(summary_, st);
     measure_band();
     summary_.total_seconds = std::chrono::duration<double>(Clock::now() - start_).count();

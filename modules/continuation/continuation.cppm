@@ -80,9 +80,12 @@ struct Summary {
   double band_angle = NAN, band_width = NAN;
   double assemble_seconds = 0, factorize_seconds = 0, solve_seconds = 0, analyze_seconds = 0,
          total_seconds = 0;
-  int factorizations = 0, solves = 0;
+  int factorizations = 0, solves = 0;  // every numeric factorisation, failed LL^T attempts too
   double factor_nonzeros = 0;
   std::string ordering;
+  std::string solver_asked, solver_used;  // the backend asked for; the factorisation the last solve used
+  int fallbacks = 0;                      // supernodal LL^T attempts that failed over to LDL^T (indefinite K)
+  int threads = 0;                        // OpenMP threads available to the assembly
   bool ok() const { return termination == Termination::reached_end; }
   std::string brief() const;  // one line
   std::string full() const;   // a table of sizes, counts, times, and the termination
