@@ -119,6 +119,14 @@ inline scene::Scene stretch_block(int nx, int ny, double delta) {
   return sc;
 }
 
+// Simple shear: bottom row clamped, top row moved by shift along x (its rotation held).
+inline scene::Scene shear_block(int nx, int ny, double shift) {
+  auto sc = lattice(nx, ny);
+  sc.constraints.push_back(constrain(scene::SelectKind::bottom, {}, 0.0, 0.0, 0.0));
+  sc.constraints.push_back(constrain(scene::SelectKind::top, {}, shift, 0.0, 0.0));
+  return sc;
+}
+
 // A traced path with every step kept.
 struct Traced {
   continuation::Summary summary;

@@ -118,11 +118,9 @@ TEST_CASE("AFailureCascadesAcrossALadderAtTheSameLambda") {
 }
 
 TEST_CASE("ShearedHeterogeneousMembraneFailsAlongABandAndSoftens") {
-  auto sc = testing::lattice(16, 8);
+  auto sc = testing::shear_block(16, 8, 1.0);
   sc.failure.slide = 0.03;
   sc.failure.scatter = {false, true, false, false, 0.5, 2};
-  sc.constraints.push_back(testing::constrain(SelectKind::bottom, {}, 0.0, 0.0, 0.0));
-  sc.constraints.push_back(testing::constrain(SelectKind::top, {}, 1.0, 0.0, 0.0));
   const auto m = assembly::build_model(sc);
   scene::PathOptions o;
   o.step = 0.02;

@@ -14,6 +14,7 @@
 #include <sstream>
 #include <string>
 #include <vector>
+import lagrain.io;
 import lagrain.output;
 import lagrain.render;
 import lagrain.app;
@@ -86,11 +87,7 @@ fs::path write_file(const fs::path& file, const std::string& text) {
   return file;
 }
 
-std::string bytes(const fs::path& file) {
-  std::ifstream in(file, std::ios::binary);
-  REQUIRE(in.good());
-  return {std::istreambuf_iterator<char>(in), std::istreambuf_iterator<char>()};
-}
+std::string bytes(const fs::path& file) { return io::read_all(file); }  // throws (fails) when missing
 
 // The `step` column of path.csv.
 std::vector<int> path_steps(const fs::path& run) {

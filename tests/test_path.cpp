@@ -177,9 +177,7 @@ TEST_CASE("EveryStepOfAShearIsAnEquilibriumWithTheTrueInertia") {
 }
 
 TEST_CASE("LoadControlAndRiksAgreeOnAMonotonicPath") {
-  auto sc = testing::lattice(4, 3);
-  sc.constraints.push_back(testing::constrain(SelectKind::bottom, {}, 0.0, 0.0, 0.0));
-  sc.constraints.push_back(testing::constrain(SelectKind::top, {}, 0.8, 0.0, 0.0));
+  auto sc = testing::shear_block(4, 3, 0.8);
   const auto m = assembly::build_model(sc);
   scene::PathOptions riks, newton;
   newton.method = scene::Method::newton;
@@ -197,9 +195,7 @@ TEST_CASE("AMembraneFarFromTheOriginStillConvergesToTheTolerance") {
   // Centre differences formed as (G_j - G_i) + (u_j - u_i) keep the residual's round-off at the
   // pairs' own scale: formed from absolute centres, a 100 x 100 membrane stalled near 1e-12
   // absolute (2e-9 relative) and never took its first step.
-  auto sc = testing::lattice(100, 100);
-  sc.constraints.push_back(testing::constrain(SelectKind::bottom, {}, 0.0, 0.0, 0.0));
-  sc.constraints.push_back(testing::constrain(SelectKind::top, {}, 10.0, 0.0, 0.0));
+  auto sc = testing::shear_block(100, 100, 10.0);
   const auto m = assembly::build_model(sc);
   scene::PathOptions o;
   o.step = 0.01;

@@ -27,9 +27,7 @@ scene::PathOptions relax_options(double tolerance, double step = 0.25) {
 
 // A square membrane, bottom row clamped, top row moved sideways by `shift` without turning.
 assembly::Model shear(int nx, int ny, double shift) {
-  auto sc = testing::lattice(nx, ny);
-  sc.constraints.push_back(testing::constrain(SelectKind::bottom, {}, 0.0, 0.0, 0.0));
-  sc.constraints.push_back(testing::constrain(SelectKind::top, {}, shift, 0.0, 0.0));
+  auto sc = testing::shear_block(nx, ny, shift);
   return assembly::build_model(sc);
 }
 

@@ -16,6 +16,7 @@
 #include <thread>
 #include <vector>
 import lagrain.app;
+import lagrain.io;
 import lagrain.testing;
 
 using namespace lagrain;
@@ -101,10 +102,7 @@ void require_whole(const fs::path& out) {
     if (e.is_regular_file()) REQUIRE(e.path().extension() != ".tmp");
   const int grains = lines(out / "model" / "grains.csv") - 1;
   for (const auto& e : fs::directory_iterator(out / "states")) REQUIRE(lines(e.path()) == grains + 1);
-  std::ifstream path(out / "path.csv");
-  std::string row;
-  std::getline(path, row);
-  while (std::getline(path, row)) REQUIRE(std::count(row.begin(), row.end(), ',') == 11);
+  REQUIRE(io::read_csv(out / "path.csv").header.size() == 12);  // the reader refuses a row of other length
 }
 
 void require_same_run(const fs::path& a, const fs::path& b) {

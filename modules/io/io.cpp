@@ -24,7 +24,7 @@ void write_atomic(const fs::path& file, std::string_view bytes) {
   const fs::path tmp = file.string() + ".tmp";
   std::FILE* f = std::fopen(tmp.c_str(), "wb");
   if (!f) throw std::runtime_error(fmt::format("cannot write {}: {}", tmp.string(), std::strerror(errno)));
-  const bool written = std::fwrite(bytes.data(), 1, bytes.size(), f) == bytes.size();
+  const bool written = bytes.empty() || std::fwrite(bytes.data(), 1, bytes.size(), f) == bytes.size();
   const int err = errno;
   if (std::fclose(f) != 0 || !written) {
     const int why = written ? errno : err;
