@@ -8,7 +8,6 @@ module;
 #include <exception>
 #include <filesystem>
 #include <stdexcept>
-#include <fstream>
 #include <string>
 #include <vector>
 #include <fmt/format.h>

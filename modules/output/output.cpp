@@ -1,8 +1,5 @@
 module;
-#include <cerrno>
-#include <cstdint>
 #include <cstdio>
-#include <cstring>
 #include <filesystem>
 #include <fstream>
 #include <sstream>
