@@ -10,10 +10,16 @@ module;
 #include <string_view>
 #include <vector>
 export module lagrain.output;
+import lagrain.io;
 import lagrain.assembly;
 import lagrain.continuation;
 
 export namespace lagrain::output {
+
+// The one atomic writer and whole-file reader are lagrain.io's; named here too, for the commands
+// that write through output.
+using io::read_all;
+using io::write_atomic;
 
 // 17 significant digits: reads back to the same double.
 std::string number(double v);
