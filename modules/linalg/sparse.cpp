@@ -119,7 +119,15 @@ struct SparseSolver::Impl {
     stats.used = "Eigen LDL^T";
     const auto d = eigen.vectorD();
     bool zero = eigen.info() != Eigen::Success;
-    negative = count_negative(static_cast<std::size_t>(d.size()), [&](std::size_t j) { return d[Eigen::Index(j)]; },
+    // Eigen stops at an exact zero pivot, leaving the pivots after it unset: count up to it only.
+    Eigen::Index computed = d.size();
+    if (zero)
+      for (Eigen::Index j = 0; j < d.size(); ++j)
+        if (d[j] == 0) {
+          computed = j;
+          break;
+        }
+    negative = count_negative(static_cast<std::size_t>(computed), [&](std::size_t j) { return d[Eigen::Index(j)]; },
                               options.zero_pivot, zero);
     stats.factor_nonzeros = static_cast<double>(eigen.matrixL().nestedExpression().nonZeros()) + A.n;
     active = nullptr;
