@@ -118,6 +118,9 @@ std::string frame_payload(std::string_view payload, const assembly::Model& model
 }
 
 continuation::Checkpoint parse_checkpoint(std::string_view bytes, const assembly::Model& model, std::string_view name) {
+  // Format 1 (before the frame) began with "LGCKP1": say so rather than "not a checkpoint".
+  if (bytes.starts_with(std::string_view("LGCKP1\0\0", 8)))
+    refuse(name, fmt::format("checkpoint format 1, this lagrain reads format {}: run the scene again without --resume", kVersion));
   if (bytes.size() < sizeof(Header))
     refuse(name, fmt::format("truncated checkpoint: {} bytes, its header alone has {}", bytes.size(), sizeof(Header)));
   Header h;
