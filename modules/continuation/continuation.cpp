@@ -8,7 +8,6 @@ module;
 #include <utility>
 #include <vector>
 #include <fmt/format.h>
-#include <omp.h>
 module lagrain.continuation;
 import lagrain.energies;
 
@@ -59,7 +58,7 @@ std::string Summary::full() const {
   row("step", fmt::format("{:.17g}", initial_step));
   row("tolerance", fmt::format("{:.3g}", tolerance));
   row("linear solver", solver_asked);
-  row("threads", fmt::format("{}", threads));
+  row("threads (given / used)", fmt::format("{} / {}", threads_given > 0 ? std::to_string(threads_given) : "auto", threads_used));
   s += "\nDone\n";
   row("converged steps", fmt::format("{}", steps));
   row("final lambda", fmt::format("{:.17g}", final_lambda));
@@ -102,7 +101,9 @@ Summary describe(const assembly::Model& model, const scene::PathOptions& options
   s.tolerance = options.tolerance;
   s.initial_step = options.step;
   s.solver_asked = linalg::backend_name(linalg::SolverOptions{}.backend);  // trace's solvers take the defaults
-  s.threads = omp_get_max_threads();
+  const linalg::Threads threads = linalg::threads();
+  s.threads_given = threads.given;
+  s.threads_used = threads.used;
   return s;
 }
 

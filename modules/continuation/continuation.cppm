@@ -65,6 +65,7 @@ struct Summary {
   std::string method = "none";
   int grains = 0, pairs = 0, unknowns = 0, free = 0, colours = 0;
   double lambda_end = 0, tolerance = 0, initial_step = 0;
+  int threads_given = 0, threads_used = 0;  // linalg::threads() at the start; given 0: the cores available
   Termination termination = Termination::not_run;
   std::string message = "trace was not called";
   int steps = 0;              // converged steps after the reference state
@@ -85,7 +86,6 @@ struct Summary {
   std::string ordering;
   std::string solver_asked, solver_used;  // the backend asked for; the factorisation the last solve used
   int fallbacks = 0;                      // supernodal LL^T attempts that failed over to LDL^T (indefinite K)
-  int threads = 0;                        // OpenMP threads available to the assembly
   bool ok() const { return termination == Termination::reached_end; }
   std::string brief() const;  // one line
   std::string full() const;   // a table of sizes, counts, times, and the termination

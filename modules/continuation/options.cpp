@@ -19,6 +19,7 @@ void PathOptions::validate() const {
   check_number("path.max_step", max_step, at_least(1));
   check_number("path.relax_tolerance", relax_tolerance, between(0, 1, true, true));
   check_integer("path.relax_max_iterations", relax_max_iterations, at_least(1));
+  check_integer("path.threads", threads, at_least(0));
   if (method != Method::riks && method != Method::newton && method != Method::relax)
     throw OptionError("path.method", fmt::format("unknown method {}", static_cast<int>(method)));
   if (branch != Branch::switch_branch && branch != Branch::stay)

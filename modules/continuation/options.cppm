@@ -23,6 +23,7 @@ struct PathOptions {
   Branch branch = Branch::switch_branch;  // at a simple bifurcation
   double relax_tolerance = 1e-6;      // relax: relative residual (as `tolerance`) that ends FIRE at a lambda; in (0, 1)
   int relax_max_iterations = 1000000; // relax: FIRE iterations per lambda before the run fails; >= 1
+  int threads = 0;              // threads of every parallel part; 0: the cores available (--threads wins); >= 0
 
   // Throws options::OptionError naming the first bad key ("path.step") and what is wrong with it.
   void validate() const;

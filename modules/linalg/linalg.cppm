@@ -89,6 +89,20 @@ class SparseSolver {
 // All eigenvalues of a (small) symmetric matrix, ascending; a dense check for tests.
 std::vector<double> dense_eigenvalues(const SymmetricMatrix& A);
 
+// Threads (threads.cpp): one count for every parallel part of the process — the assembly's OpenMP
+// loops, CHOLMOD's (which run on the same runtime) and a threaded BLAS — and threads that sleep
+// while they wait (set before main, before the runtime starts: no environment variable is needed).
+struct Threads {
+  int given = 0;      // asked for (--threads, [path] threads, else OMP_NUM_THREADS); 0: the cores available
+  int available = 0;  // cores this process may run on: its affinity mask, within a cgroup CPU quota
+  int used = 0;       // threads of every parallel region: given, at most the cores available
+};
+int available_cores();
+// Sets the thread count of every parallel part; call it before the work starts.
+Threads use_threads(int given);
+// The last setting (before any: the runtime's own).
+Threads threads();
+
 // Small dense helpers on std::vector<double>.
 double dot(const std::vector<double>& a, const std::vector<double>& b);
 double norm(const std::vector<double>& a);

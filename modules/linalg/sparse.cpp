@@ -2,6 +2,7 @@
 // behind SparseSolver's pimpl, so no importer of lagrain.linalg sees a cholmod type.
 module;
 #include <cholmod.h>
+#include <omp.h>
 #include <Eigen/SparseCholesky>
 #include <algorithm>
 #include <chrono>
@@ -146,7 +147,15 @@ struct SparseSolver::Impl {
     if (cholesky && options.backend != Backend::simplicial) {
       const auto t1 = std::chrono::steady_clock::now();
       common.final_ll = 1;
-      cholmod_factorize(&s, cholesky, &common);
+      {
+        // CHOLMOD's own OpenMP loops are tiny (one region per supernode: ~25 000 forks and joins per
+        // factorisation at 10^4 grains) and save nothing measurable; under load every join waits for a
+        // descheduled thread. Serial inside, the BLAS does the work (README, Threads).
+        const int levels = omp_get_max_active_levels();
+        omp_set_max_active_levels(0);
+        cholmod_factorize(&s, cholesky, &common);
+        omp_set_max_active_levels(levels);
+      }
       stats.factorize_seconds += seconds_since(t1);  // counted whether or not it succeeds
       ++stats.factorizations;
       if (common.status == CHOLMOD_OK && cholesky->minor == cholesky->n) {

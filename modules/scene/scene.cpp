@@ -200,7 +200,7 @@ void validate_at(const Options& o, const Table& t) {
 // Types here, ranges in PathOptions::validate().
 PathOptions read_path(const Table& t) {
   t.allow({"method", "lambda_end", "step", "max_steps", "tolerance", "max_iterations", "target_iterations",
-           "min_step", "max_step", "branch", "relax_tolerance", "relax_max_iterations"});
+           "min_step", "max_step", "branch", "relax_tolerance", "relax_max_iterations", "threads"});
   PathOptions p;
   t.read("method", p.method, methods);
   t.read("lambda_end", p.lambda_end);
@@ -216,6 +216,7 @@ PathOptions read_path(const Table& t) {
   t.read("branch", p.branch, branches);
   t.read("relax_tolerance", p.relax_tolerance);
   t.read("relax_max_iterations", p.relax_max_iterations, {});
+  t.read("threads", p.threads, {});
   validate_at(p, t);
   return p;
 }
