@@ -27,9 +27,7 @@ scene::PathOptions relax_options(double tolerance, double step = 0.25) {
 
 // A square membrane, bottom row clamped, top row moved sideways by `shift` without turning.
 assembly::Model shear(int nx, int ny, double shift) {
-  auto sc = testing::lattice(nx, ny);
-  sc.constraints.push_back(testing::constrain(SelectKind::bottom, {}, 0.0, 0.0, 0.0));
-  sc.constraints.push_back(testing::constrain(SelectKind::top, {}, shift, 0.0, 0.0));
+  auto sc = testing::shear_block(nx, ny, shift);
   return assembly::build_model(sc);
 }
 
@@ -73,8 +71,22 @@ TEST_CASE("RelaxReachesTheExactUniformStretchToItsTolerance") {
       REQUIRE(s.reaction == Approx(reaction).epsilon(10 * tolerance).margin(1e-300));
       REQUIRE(s.energy() == Approx(energy).epsilon(10 * tolerance).margin(1e-300));
       REQUIRE(s.negative_eigenvalues == 0);
-      REQUIRE(s.iterations >= 0);
+      // FIRE iterations at this lambda: none at the unloaded reference, at least one after each
+      // lambda step (which leaves a residual above the tolerance: the history's first entry).
+      REQUIRE(s.history.back() == Approx(s.residual).margin(1e-300));
+      if (s.step == 0) {
+        REQUIRE(s.history.size() == 1);
+        REQUIRE(s.iterations == 0);
+      } else {
+        REQUIRE(s.history.size() == 2);
+        REQUIRE(s.history.front() > tolerance);
+        REQUIRE(s.iterations >= 1);
+      }
+      REQUIRE(s.iterations <= o.relax_max_iterations);
     }
+    int iterations = 0;
+    for (const auto& s : t.steps) iterations += s.iterations;
+    REQUIRE(iterations == t.summary.iterations);  // the summary counts the same iterations
   }
 }
 

@@ -10,6 +10,7 @@ module;
 #include <vector>
 #include <fmt/format.h>
 module lagrain.app;
+import lagrain.io;
 import lagrain.render;
 
 namespace lagrain::app {
@@ -52,8 +53,7 @@ double median_seconds(int repeats, F&& run) {
     run();
     seconds.push_back(std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count());
   }
-  std::sort(seconds.begin(), seconds.end());
-  return seconds[seconds.size() / 2];
+  return io::median(seconds);
 }
 
 }  // namespace

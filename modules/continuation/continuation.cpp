@@ -57,6 +57,7 @@ std::string Summary::full() const {
   row("lambda_end", fmt::format("{:.17g}", lambda_end));
   row("step", fmt::format("{:.17g}", initial_step));
   row("tolerance", fmt::format("{:.3g}", tolerance));
+  row("linear solver", solver_asked);
   row("threads (given / used)", fmt::format("{} / {}", threads_given > 0 ? std::to_string(threads_given) : "auto", threads_used));
   s += "\nDone\n";
   row("converged steps", fmt::format("{}", steps));
@@ -65,6 +66,7 @@ std::string Summary::full() const {
   row("cut-backs", fmt::format("{}", cutbacks));
   row("factorisations / solves", fmt::format("{} / {}", factorizations, solves));
   row("symbolic analyses", fmt::format("{}", analyses));
+  row("factorisation used", fmt::format("{} (last); {} LL^T attempts fell back to LDL^T", solver_used, fallbacks));
   row("ordering", ordering);
   row("factor non-zeros", fmt::format("{:.0f}", factor_nonzeros));
   s += "\nTime (seconds)\n";
@@ -99,6 +101,7 @@ Summary describe(const assembly::Model& model, const scene::PathOptions& options
   s.lambda_end = options.lambda_end;
   s.tolerance = options.tolerance;
   s.initial_step = options.step;
+  s.solver_asked = linalg::backend_name(linalg::SolverOptions{}.backend);  // trace's solvers take the defaults
   const linalg::Threads threads = linalg::threads();
   s.threads_given = threads.given;
   s.threads_used = threads.used;
@@ -121,6 +124,8 @@ void take_solver_stats(Summary& s, const linalg::SolverStats& st) {
   s.analyses = st.analyses;
   s.factor_nonzeros = st.factor_nonzeros;
   s.ordering = st.ordering;
+  s.solver_used = st.used;
+  s.fallbacks = st.fallbacks;
 }
 
 double load_displacement(const assembly::Model& model, const std::vector<double>& u) {
@@ -260,15 +265,7 @@ class Tracer {
 
   // Assembler, solver and norm weights for the current free/prescribed split (again after pinning).
   void rebuild() {
-    if (solver_) {
-      const auto& st = solver_->stats();
-      past_.analyze_seconds += st.analyze_seconds;
-      past_.factorize_seconds += st.factorize_seconds;
-      past_.solve_seconds += st.solve_seconds;
-      past_.factorizations += st.factorizations;
-      past_.solves += st.solves;
-      past_.analyses += st.analyses;
-    }
+    if (solver_) past_.add(solver_->stats());
     asm_ = std::make_unique<assembly::Assembler>(m_);
     patterns_seen_ = asm_->patterns();
     solver_ = std::make_unique<linalg::SparseSolver>();
@@ -990,13 +987,8 @@ class Tracer {
   Summary finish(Termination t, std::string message) {
     summary_.termination = t;
     summary_.message = std::move(message);
-    linalg::SolverStats st = solver_->stats();  // plus those of solvers replaced after pinning
-    st.analyze_seconds += past_.analyze_seconds;
-    st.factorize_seconds += past_.factorize_seconds;
-    st.solve_seconds += past_.solve_seconds;
-    st.factorizations += past_.factorizations;
-    st.solves += past_.solves;
-    st.analyses += past_.analyses;
+    linalg::SolverStats st = past_;  // those of solvers replaced after pinning, plus this one's
+    st.add(solver_->stats());
     take_solver_stats(summary_, st);
     measure_band();
     summary_.total_seconds = std::chrono::duration<double>(Clock::now() - start_).count();
@@ -1025,8 +1017,9 @@ class Tracer {
 
 }  // namespace
 
-Summary trace(const assembly::Model& model, const scene::PathOptions& options, const Observer& observer,
+Summary trace(const assembly::Model& model, const PathOptions& options, const Observer& observer,
               const CheckpointSink& checkpoint, const Checkpoint* resume) {
+  options.validate();
   if (options.method == scene::Method::relax) return relax(model, options, observer);
   Tracer tracer(model, options, observer, checkpoint);
   return resume ? tracer.resume(*resume) : tracer.run();

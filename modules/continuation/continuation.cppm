@@ -7,6 +7,7 @@ module;
 #include <string>
 #include <vector>
 export module lagrain.continuation;
+export import lagrain.continuation.options;
 import lagrain.scene;
 import lagrain.assembly;
 import lagrain.linalg;
@@ -82,10 +83,12 @@ struct Summary {
   double band_angle = NAN, band_width = NAN;
   double assemble_seconds = 0, factorize_seconds = 0, solve_seconds = 0, analyze_seconds = 0,
          total_seconds = 0;
-  int factorizations = 0, solves = 0;
+  int factorizations = 0, solves = 0;  // every numeric factorisation, failed LL^T attempts too
   int analyses = 0;           // symbolic analyses: 1 per solver, plus one per growth of the pattern by contact
   double factor_nonzeros = 0;
   std::string ordering;
+  std::string solver_asked, solver_used;  // the backend asked for; the factorisation the last solve used
+  int fallbacks = 0;                      // supernodal LL^T attempts that failed over to LDL^T (indefinite K)
   bool ok() const { return termination == Termination::reached_end; }
   std::string brief() const;  // one line
   std::string full() const;   // a table of sizes, counts, times, and the termination
@@ -118,8 +121,9 @@ struct Checkpoint {
 };
 using CheckpointSink = std::function<void(const Checkpoint&)>;
 
-// Traces the path from the reference state, or from `resume` when given.
-Summary trace(const assembly::Model& model, const scene::PathOptions& options, const Observer& observer,
+// Traces the path from the reference state, or from `resume` when given. Bad options throw
+// options::OptionError (options.validate()) before anything is done.
+Summary trace(const assembly::Model& model, const PathOptions& options, const Observer& observer,
               const CheckpointSink& checkpoint = {}, const Checkpoint* resume = nullptr);
 
 }  // namespace lagrain::continuation
