@@ -166,7 +166,7 @@ TEST_CASE("EveryFlippedByteAndEveryTruncationOfACheckpointIsRefused") {
   REQUIRE_THROWS_WITH(output::parse_checkpoint(frame + "x", s.model, "c.bin"), Contains("damaged checkpoint"));
   // A checkpoint of format 1 (the unframed payload behind "LGCKP1") is named as such.
   REQUIRE_THROWS_WITH(output::parse_checkpoint(std::string("LGCKP1\0\0", 8) + output::serialize(s.last), s.model, "c.bin"),
-                      Contains("c.bin: checkpoint format 1, this lagrain reads format 2"));
+                      Contains("c.bin: checkpoint format 1, this lagrain reads format 3"));
 }
 
 TEST_CASE("ACheckpointOfAnotherModelNamesWhatDiffers") {
