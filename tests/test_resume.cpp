@@ -95,14 +95,18 @@ int interrupt_run(const fs::path& scene, const fs::path& out, int rows, int sig)
   return status;
 }
 
-// Every file the run left is whole: no temporary, every state has a row per grain, path.csv rows
-// have all their columns.
+// Every file the run left under its own name is whole: every state has a row per grain, path.csv
+// rows have all their columns. A kill between a write and its rename may leave FILE.tmp beside
+// the whole FILE; the resumed run removes it (require_no_temporaries).
 void require_whole(const fs::path& out) {
-  for (const auto& e : fs::recursive_directory_iterator(out))
-    if (e.is_regular_file()) REQUIRE(e.path().extension() != ".tmp");
   const int grains = lines(out / "model" / "grains.csv") - 1;
   for (const auto& e : fs::directory_iterator(out / "states")) REQUIRE(lines(e.path()) == grains + 1);
   REQUIRE(io::read_csv(out / "path.csv").header.size() == 12);  // the reader refuses a row of other length
+}
+
+void require_no_temporaries(const fs::path& out) {
+  for (const auto& e : fs::recursive_directory_iterator(out))
+    if (e.is_regular_file()) REQUIRE(e.path().extension() != ".tmp");
 }
 
 void require_same_run(const fs::path& a, const fs::path& b) {
@@ -137,6 +141,7 @@ TEST_CASE("AKilledRunResumedWritesWhatTheUninterruptedRunWrites") {
     require_whole(out);
     REQUIRE(app::run(scene.string(), out.string(), {.quiet = true, .resume = true}) == 0);
     require_same_run(dir / "whole", out);
+    require_no_temporaries(out);
   }
 }
 
@@ -155,6 +160,7 @@ TEST_CASE("CtrlCStopsAfterTheCurrentStepAndTheRunCanBeResumed") {
   REQUIRE(read(dir / "stopped" / "summary.txt").find("stopped") != std::string::npos);
   REQUIRE(app::run(scene.string(), (dir / "stopped").string(), {.quiet = true, .resume = true}) == 0);
   require_same_run(dir / "whole", dir / "stopped");
+  require_no_temporaries(dir / "stopped");
 }
 
 TEST_CASE("ResumeRefusesAFolderOfAnotherScene") {

@@ -39,6 +39,14 @@ void write_atomic(const fs::path& file, std::string_view bytes) {
   }
 }
 
+void remove_temporaries(const fs::path& dir) {
+  std::error_code ec;
+  std::vector<fs::path> found;  // collected first: removing while iterating invalidates the iterator
+  for (auto it = fs::recursive_directory_iterator(dir, ec); !ec && it != fs::recursive_directory_iterator(); it.increment(ec))
+    if (it->path().extension() == ".tmp" && it->is_regular_file(ec)) found.push_back(it->path());
+  for (const auto& f : found) fs::remove(f, ec);
+}
+
 std::string read_all(const fs::path& file) {
   std::error_code ec;
   // Opening a directory succeeds on Linux; only the read would fail, silently.

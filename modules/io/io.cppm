@@ -16,6 +16,10 @@ export namespace lagrain::io {
 // path on any failure, and leaves no temporary behind.
 void write_atomic(const std::filesystem::path& file, std::string_view bytes);
 
+// Removes the temporaries (*.tmp) write_atomic leaves when the process is killed between writing and
+// renaming; they are never a file of the run, so a fresh or resumed run sweeps them away first.
+void remove_temporaries(const std::filesystem::path& dir);
+
 // The whole file; throws std::runtime_error naming it if it cannot be read (or is a directory).
 std::string read_all(const std::filesystem::path& file);
 

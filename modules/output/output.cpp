@@ -27,6 +27,7 @@ RunWriter::RunWriter(const fs::path& dir, const assembly::Model& model, const st
     fs::create_directories(dir / sub, ec);
     if (ec) throw std::runtime_error(fmt::format("cannot create {}: {}", (dir / sub).string(), ec.message()));
   }
+  io::remove_temporaries(dir);
   // States and frames of an earlier run in the same folder would be mistaken for this one's.
   for (const char* sub : {"states", "frames"})
     for (const auto& e : fs::directory_iterator(dir / sub, ec))
@@ -113,6 +114,7 @@ std::string rows_before(const std::string& text, int from, int column) {
 }  // namespace
 
 RunWriter::RunWriter(const fs::path& dir, const assembly::Model& model, int from) : dir_(dir), model_(model) {
+  io::remove_temporaries(dir);  // a kill between a write and its rename leaves FILE.tmp
   path_csv_ = rows_before(io::read_all(dir / "path.csv"), from, 0);
   broken_csv_ = rows_before(io::read_all(dir / "model" / "broken.csv"), from, 1);
   io::write_atomic(dir / "path.csv", path_csv_);
