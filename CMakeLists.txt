@@ -48,6 +48,8 @@ target_sources(lagrain_core PUBLIC FILE_SET CXX_MODULES BASE_DIRS modules FILES
   modules/energies/energies.cppm
   modules/linalg/linalg.cppm
   modules/assembly/assembly.cppm
+  modules/continuation/types.cppm
+  modules/continuation/tracer.cppm
   modules/continuation/continuation.cppm
   modules/output/output.cppm
   modules/render/render.cppm

@@ -3,6 +3,7 @@ module;
 #include <algorithm>
 #include <unistd.h>
 #include <cmath>
+#include <cstdio>
 #include <filesystem>
 #include <fstream>
 #include <random>
@@ -14,6 +15,7 @@ export module lagrain.testing;
 import lagrain.scene;
 import lagrain.energies;
 import lagrain.assembly;
+import lagrain.linalg;
 import lagrain.continuation;
 
 export namespace lagrain::testing {
@@ -137,4 +139,75 @@ inline Check check_state(const assembly::Model& m, const std::vector<double>& u,
   return c;
 }
 
+// Grains of radius 1/2 touching along a circular arc of radius rc (chord 1), clamped at both ends,
+// crown grain n/2 at the top; `tee` adds a T of two cantilever chains of m grains above the crown
+// (a soft spring in bending), whose tips are then the driven grains.
+inline scene::Scene arch(int n, double rc, int tee = 0) {
+  const double phi = 2 * std::asin(0.5 / rc), half = 0.5 * (n - 1) * phi;
+  const double rise = rc * (1 - std::cos(half));
+  const auto dir = testing::scratch("arch");
+  const auto file = dir / ("arch-" + std::to_string(n) + "-" + std::to_string(tee) + ".csv");
+  std::ofstream out(file);
+  out << "x,y,radius\n";
+  char row[128];
+  for (int k = 0; k < n; ++k) {
+    std::snprintf(row, sizeof row, "%.17g,%.17g,0.5\n", rc * std::sin(-half + k * phi), rc * std::cos(-half + k * phi) - rc * std::cos(half));
+    out << row;
+  }
+  if (tee > 0) {
+    std::snprintf(row, sizeof row, "0,%.17g,0.5\n", rise + 1);
+    out << row;
+    for (int side : {1, -1})
+      for (int k = 1; k <= tee; ++k) {
+        std::snprintf(row, sizeof row, "%d,%.17g,0.5\n", side * k, rise + 1);
+        out << row;
+      }
+  }
+  out.close();
+  scene::Scene sc = testing::lattice(1, 1);
+  sc.grains.lattice = scene::Lattice::file;
+  sc.grains.file = file;
+  sc.interactions = {100.0, 1.0, 100.0, {}};
+  sc.constraints.push_back(testing::constrain(scene::SelectKind::ids, {0, n - 1}, 0.0, 0.0, 0.0));
+  return sc;
+}
+
+// The first written step that is not an equilibrium under the convergence test or whose inertia
+// is not the one a dense eigen-solve gives; empty if there is none. Eigenvalues within round-off
+// of zero (at a located critical point) may count either way.
+inline std::string first_false_step(const assembly::Model& m, const std::vector<continuation::Step>& steps,
+                                    double tolerance) {
+  for (const auto& s : steps) {
+    const double rr = check_state(m, s.u, s.lambda).relative_residual;
+    if (!(rr <= tolerance))
+      return "step " + std::to_string(s.step) + ": relative residual " + std::to_string(rr);
+    assembly::Assembler as(m);
+    assembly::Evaluation ev;
+    as.evaluate(s.u, s.lambda, true, ev);
+    const auto eig = linalg::dense_eigenvalues(as.matrix());
+    const double zero = 1e-12 * std::max(std::abs(eig.front()), std::abs(eig.back()));
+    const long below = std::count_if(eig.begin(), eig.end(), [&](double e) { return e < -zero; });
+    const long upto = std::count_if(eig.begin(), eig.end(), [&](double e) { return e < zero; });
+    if (s.negative_eigenvalues < below || s.negative_eigenvalues > upto)
+      return "step " + std::to_string(s.step) + ": " + std::to_string(s.negative_eigenvalues) +
+             " negative eigenvalues reported, the dense eigen-solve gives " + std::to_string(below);
+  }
+  return "";
+}
+
+// A grain-by-grain mirror image check: how far the state of a chain laid out symmetrically about
+// x = 0 (grain k mirrors grain n-1-k) is from its mirror image (largest coordinate difference).
+inline double asymmetry(const assembly::Model& m, const std::vector<double>& u) {
+  const std::size_t n = m.grains.size();
+  double worst = 0;
+  for (std::size_t k = 0; k < n; ++k) {
+    const std::size_t j = n - 1 - k;
+    worst = std::max(worst, std::abs((m.grains[k].x + u[3 * k]) + (m.grains[j].x + u[3 * j])));
+    worst = std::max(worst, std::abs(u[3 * k + 1] - u[3 * j + 1]));
+    worst = std::max(worst, std::abs(u[3 * k + 2] + u[3 * j + 2]));
+  }
+  return worst;
+}
+
 }  // namespace lagrain::testing
+

@@ -66,18 +66,7 @@ std::vector<const continuation::Step*> events(const Traced& t, continuation::Eve
 }
 
 void require_equilibria_with_true_inertia(const assembly::Model& m, const Traced& t, double tolerance) {
-  for (const auto& s : t.steps) {
-    INFO("step " << s.step << " lambda " << s.lambda);
-    REQUIRE(testing::check_state(m, s.u, s.lambda).relative_residual <= tolerance);
-    assembly::Assembler as(m);
-    assembly::Evaluation ev;
-    as.evaluate(s.u, s.lambda, true, ev);
-    // Eigenvalues within round-off of zero (at a located critical point) may count either way.
-    const auto eig = linalg::dense_eigenvalues(as.matrix());
-    const double zero = 1e-12 * std::max(std::abs(eig.front()), std::abs(eig.back()));
-    REQUIRE(s.negative_eigenvalues >= std::count_if(eig.begin(), eig.end(), [&](double e) { return e < -zero; }));
-    REQUIRE(s.negative_eigenvalues <= std::count_if(eig.begin(), eig.end(), [&](double e) { return e < zero; }));
-  }
+  REQUIRE(testing::first_false_step(m, t.steps, tolerance) == "");
 }
 
 }  // namespace
@@ -179,41 +168,8 @@ TEST_CASE("StayingOnTheTrivialPathFindsTheSecondBifurcation") {
 
 namespace {
 
-// Grains of radius 1/2 touching along a circular arc of radius rc (chord 1), clamped at both ends,
-// crown grain n/2 at the top; `tee` adds a T of two cantilever chains of m grains above the crown
-// (a soft spring in bending), whose tips are then the driven grains.
-scene::Scene arch(int n, double rc, int tee = 0) {
-  const double phi = 2 * std::asin(0.5 / rc), half = 0.5 * (n - 1) * phi;
-  const double rise = rc * (1 - std::cos(half));
-  const auto dir = testing::scratch("arch");
-  const auto file = dir / ("arch-" + std::to_string(n) + "-" + std::to_string(tee) + ".csv");
-  std::ofstream out(file);
-  out << "x,y,radius\n";
-  char row[128];
-  for (int k = 0; k < n; ++k) {
-    std::snprintf(row, sizeof row, "%.17g,%.17g,0.5\n", rc * std::sin(-half + k * phi), rc * std::cos(-half + k * phi) - rc * std::cos(half));
-    out << row;
-  }
-  if (tee > 0) {
-    std::snprintf(row, sizeof row, "0,%.17g,0.5\n", rise + 1);
-    out << row;
-    for (int side : {1, -1})
-      for (int k = 1; k <= tee; ++k) {
-        std::snprintf(row, sizeof row, "%d,%.17g,0.5\n", side * k, rise + 1);
-        out << row;
-      }
-  }
-  out.close();
-  scene::Scene sc = testing::lattice(1, 1);
-  sc.grains.lattice = scene::Lattice::file;
-  sc.grains.file = file;
-  sc.interactions = {100.0, 1.0, 100.0, {}};
-  sc.constraints.push_back(testing::constrain(SelectKind::ids, {0, n - 1}, 0.0, 0.0, 0.0));
-  return sc;
-}
-
 scene::Scene crown_loaded_arch() {
-  auto sc = arch(21, 40.0);
+  auto sc = testing::arch(21, 40.0);
   scene::Load load;
   load.select.kind = SelectKind::ids;
   load.select.ids = {10};
@@ -299,7 +255,7 @@ TEST_CASE("LoadControlStopsAtTheFoldAndKeepsEveryStep") {
 TEST_CASE("RiksTracesASnapBackUnderDisplacementControl") {
   // The arch in series with a soft T of cantilevers: pulling the T's tips down, the prescribed
   // displacement itself has to go back while the arch snaps (a snap-back).
-  auto sc = arch(21, 40.0, 10);
+  auto sc = testing::arch(21, 40.0, 10);
   sc.constraints.push_back(testing::constrain(SelectKind::ids, {31, 41}, std::nullopt, -8.0, std::nullopt));
   const auto m = assembly::build_model(sc);
   scene::PathOptions o;
@@ -331,6 +287,7 @@ TEST_CASE("StiffnessRatiosOf1e8StillGiveExactEquilibria") {
   scene::PathOptions o;
   o.step = 0.1;
   const auto t = trace_all(m, o);
+  INFO(t.summary.full());
   REQUIRE(t.summary.ok());
   require_equilibria_with_true_inertia(m, t, o.tolerance);
 }

@@ -6,6 +6,7 @@ module;
 #include <filesystem>
 #include <fstream>
 #include <sstream>
+#include <string_view>
 #include <stdexcept>
 #include <string>
 #include <system_error>
@@ -122,72 +123,8 @@ std::string rows_before(const std::string& text, int from, int column) {
   return out;
 }
 
-// Little helpers for the checkpoint's binary layout: sizes as 64-bit, values as their bytes.
-struct Out {
-  std::string bytes;
-  template <class T> void put(const T& v) { bytes.append(reinterpret_cast<const char*>(&v), sizeof v); }
-  template <class T> void put(const std::vector<T>& v) {
-    put(static_cast<std::uint64_t>(v.size()));
-    if (!v.empty()) bytes.append(reinterpret_cast<const char*>(v.data()), v.size() * sizeof(T));  // data() may be null
-  }
-  void put(const std::string& s) {
-    put(static_cast<std::uint64_t>(s.size()));
-    bytes += s;
-  }
-};
-struct In {
-  const std::string& bytes;
-  const fs::path& file;
-  std::size_t at = 0;
-  void need(std::size_t n) {
-    if (at + n > bytes.size()) throw std::runtime_error(fmt::format("{}: truncated checkpoint", file.string()));
-  }
-  template <class T> void get(T& v) {
-    need(sizeof v);
-    std::memcpy(&v, bytes.data() + at, sizeof v);
-    at += sizeof v;
-  }
-  template <class T> void get(std::vector<T>& v) {
-    std::uint64_t n;
-    get(n);
-    need(n * sizeof(T));
-    v.resize(n);
-    if (n) std::memcpy(v.data(), bytes.data() + at, n * sizeof(T));  // an empty vector's data() may be null
-    at += n * sizeof(T);
-  }
-  void get(std::string& s) {
-    std::uint64_t n;
-    get(n);
-    need(n);
-    s.assign(bytes.data() + at, n);
-    at += n;
-  }
-};
+// The checkpoint file: this magic, then the path state's own versioned serialisation.
 constexpr std::uint64_t checkpoint_magic = 0x31504b43474c;  // "LGCKP1"
-
-template <class IO, class C>
-void fields(IO& io, C& c) {  // one list of fields for both directions
-  io.put_or_get(c.step), io.put_or_get(c.arc), io.put_or_get(c.ds), io.put_or_get(c.neg_ref);
-  io.put_or_get(c.lambda_sign), io.put_or_get(c.refinements), io.put_or_get(c.fresh_branch);
-  io.put_or_get(c.lambda), io.put_or_get(c.u), io.put_or_get(c.tangent_lambda), io.put_or_get(c.tangent);
-  io.put_or_get(c.mode), io.put_or_get(c.active), io.put_or_get(c.prescribed_dofs), io.put_or_get(c.ubar);
-  io.put_or_get(c.u0), io.put_or_get(c.psi2), io.put_or_get(c.s0), io.put_or_get(c.steps);
-  io.put_or_get(c.iterations), io.put_or_get(c.cutbacks), io.put_or_get(c.pinned);
-  std::uint64_t n = c.critical.size();
-  io.put_or_get(n);
-  c.critical.resize(n);
-  for (auto& p : c.critical) io.put_or_get(p.step), io.put_or_get(p.lambda), io.put_or_get(p.type), io.put_or_get(p.branch);
-  n = c.broken.size();
-  io.put_or_get(n);
-  c.broken.resize(n);
-  for (auto& b : c.broken) io.put_or_get(b.pair), io.put_or_get(b.step), io.put_or_get(b.lambda), io.put_or_get(b.criterion);
-}
-struct Writer : Out {
-  template <class T> void put_or_get(const T& v) { put(v); }
-};
-struct Reader : In {
-  template <class T> void put_or_get(T& v) { get(v); }
-};
 
 }  // namespace
 
@@ -200,22 +137,20 @@ std::string read_all(const fs::path& file) {
 }
 
 void RunWriter::checkpoint(const continuation::Checkpoint& c) {
-  Writer w;
-  w.put(checkpoint_magic);
-  continuation::Checkpoint copy = c;  // fields() serves both directions, so it takes a mutable one
-  fields(w, copy);
-  write_atomic(dir_ / "checkpoint.bin", w.bytes);
+  std::string bytes(reinterpret_cast<const char*>(&checkpoint_magic), sizeof checkpoint_magic);
+  write_atomic(dir_ / "checkpoint.bin", bytes + continuation::serialize(c));
 }
 
 continuation::Checkpoint read_checkpoint(const fs::path& file) {
   const std::string bytes = read_all(file);
-  Reader r{{bytes, file}};
   std::uint64_t magic = 0;
-  r.get(magic);
+  if (bytes.size() >= sizeof magic) std::memcpy(&magic, bytes.data(), sizeof magic);
   if (magic != checkpoint_magic) throw std::runtime_error(fmt::format("{}: not a lagrain checkpoint", file.string()));
-  continuation::Checkpoint c;
-  fields(r, c);
-  return c;
+  try {
+    return continuation::deserialize(std::string_view(bytes).substr(sizeof magic));
+  } catch (const std::runtime_error& e) {
+    throw std::runtime_error(fmt::format("{}: {}", file.string(), e.what()));
+  }
 }
 
 RunWriter::RunWriter(const fs::path& dir, const assembly::Model& model, int from) : dir_(dir), model_(model) {

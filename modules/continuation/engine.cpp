@@ -1,0 +1,169 @@
+// The tracer's engine: the model's evaluation, the sparse factorisation and its inertia, the
+// rotation-weighted arc-length metric, inverse iteration for the eigenvalue nearest zero, and the
+// summary's closing figures.
+module;
+#include <chrono>
+#include <cmath>
+#include <memory>
+#include <string>
+#include <utility>
+#include <vector>
+#include <fmt/format.h>
+module lagrain.continuation;
+import :tracer;
+import lagrain.scene;
+import lagrain.assembly;
+import lagrain.linalg;
+
+namespace lagrain::continuation {
+
+Tracer::Tracer(const assembly::Model& model, const scene::PathOptions& options, const Observer& observer,
+               const CheckpointSink& checkpoint)
+    : m_(model), o_(options), observer_(observer), checkpoint_(checkpoint), riks_(options.method == scene::Method::riks),
+      dir_(options.lambda_end > 0 ? 1 : -1), active_(model.pairs.size(), 1) {
+  rebuild();
+  summary_ = describe(m_, o_, asm_->colours(), riks_ ? "riks" : "newton");
+}
+
+// Assembler, solver and norm weights for the current free/prescribed split (again after pinning).
+void Tracer::rebuild() {
+  if (solver_) {
+    const auto& st = solver_->stats();
+    past_.analyze_seconds += st.analyze_seconds;
+    past_.factorize_seconds += st.factorize_seconds;
+    past_.solve_seconds += st.solve_seconds;
+    past_.factorizations += st.factorizations;
+    past_.solves += st.solves;
+  }
+  asm_ = std::make_unique<assembly::Assembler>(m_);
+  solver_ = std::make_unique<linalg::SparseSolver>();
+  weight_ = free_weights(m_);
+  mode_.clear();
+}
+
+// Evaluates residual, K_ff and dr/dlambda at x; false if anything is not finite.
+bool Tracer::evaluate(Point& x) {
+  const auto t = Clock::now();
+  assembly::apply_prescribed(m_, x.lambda, x.u);
+  asm_->evaluate(x.u, x.lambda, true, ev_);
+  summary_.assemble_seconds += std::chrono::duration<double>(Clock::now() - t).count();
+  return std::isfinite(ev_.residual_norm) && std::isfinite(ev_.energy());
+}
+
+linalg::FactorStatus Tracer::factorize() {
+  if (m_.free() == 0) {  // everything prescribed (an assembly failed to pieces): nothing to factorise
+    negative_ = 0;
+    return linalg::FactorStatus::positive_definite;
+  }
+  const auto s = solver_->factorize(asm_->matrix());
+  negative_ = solver_->negative_eigenvalues();
+  return s;
+}
+
+double Tracer::wdot(const std::vector<double>& a, const std::vector<double>& b) const {
+  double s = 0;
+  for (std::size_t f = 0; f < a.size(); ++f) s += weight_[f] * a[f] * b[f];
+  return s;
+}
+
+double Tracer::mdot(const Tangent& a, const Tangent& b) const { return wdot(a.u, b.u) + psi2_ * a.lambda * b.lambda; }
+
+// du_f/dlambda on the current factorisation: K_ff v = -dr/dlambda.
+std::vector<double> Tracer::velocity() {
+  rhs_.resize(ev_.dr_dlambda.size());
+  for (std::size_t f = 0; f < rhs_.size(); ++f) rhs_[f] = -ev_.dr_dlambda[f];
+  std::vector<double> v;
+  solver_->solve(rhs_, v);
+  return v;
+}
+
+Tangent Tracer::normalised(Tangent t) const {
+  const double n = std::sqrt(mdot(t, t) / s0_);
+  for (double& c : t.u) c /= n;
+  t.lambda /= n;
+  return t;
+}
+
+// The arc-length norm ds^2 = (du.W du + psi^2 dlambda^2) / S0, scaled so that s = lambda along the
+// initial tangent; psi^2 = |ubar|_W^2 (the prescribed motion), or |du/dlambda|_W^2 under pure loads.
+void Tracer::setup_norm() {
+  const auto v = velocity();
+  psi2_ = 0;
+  for (std::size_t p = 0; p < m_.prescribed_dofs.size(); ++p) {
+    const double w = m_.prescribed_dofs[p] % 3 == 2 ? m_.length_scale * m_.length_scale : 1.0;
+    psi2_ += w * m_.ubar[p] * m_.ubar[p];
+  }
+  const double vv = wdot(v, v);
+  if (psi2_ == 0) psi2_ = vv > 0 ? vv : 1.0;
+  s0_ = vv + psi2_;
+  tangent_ = normalised({v, 1.0});
+  if (dir_ < 0) flip(tangent_);
+}
+
+void Tracer::flip(Tangent& t) {
+  for (double& c : t.u) c = -c;
+  t.lambda = -t.lambda;
+}
+
+// Inverse iteration on the current factorisation: the eigenvalue of K_ff nearest zero and its
+// vector, warm-started from `mode` (the previous one) when it has the right size. A generic vector
+// is mixed into the warm start: a symmetric structure's previous mode may be an exact eigenvector
+// of another eigenvalue (the symmetric fold mode of an arch), with no component of the one sought.
+double Tracer::nearest_eigenvalue(std::vector<double>& mode) {
+  const int nf = m_.free();
+  const bool warm = static_cast<int>(mode.size()) == nf;
+  if (!warm) mode.assign(nf, 0.0);
+  double n = warm ? linalg::norm(mode) : 0.0;
+  for (int f = 0; f < nf; ++f) mode[f] += (warm ? warm_mix * n : 1.0) * (1.0 + 0.5 * std::sin(1.7 * f + 0.3));
+  n = linalg::norm(mode);
+  for (double& c : mode) c /= n;
+  std::vector<double> y;
+  double estimate = 0;
+  for (int it = 0; it < eigen_iterations; ++it) {
+    solver_->solve(mode, y);
+    const double vy = linalg::dot(mode, y);
+    const double next = 1.0 / vy;
+    n = linalg::norm(y);
+    for (int f = 0; f < nf; ++f) mode[f] = y[f] / n;
+    if (it > 0 && std::abs(next - estimate) <= eigen_tolerance * std::abs(next)) break;
+    estimate = next;
+  }
+  std::vector<double> Kv(nf);
+  asm_->matrix().multiply(mode.data(), Kv.data());
+  return linalg::dot(mode, Kv);  // Rayleigh quotient of the converged vector
+}
+
+// Copies the evaluation at the converged point (later evaluations overwrite ev_).
+void Tracer::keep(Solved& s) const {
+  s.load_displacement = load_displacement(m_, s.x.u);
+  s.stretch = ev_.stretch;
+  s.bend = ev_.bend;
+  s.slide = ev_.slide;
+  s.reaction = ev_.reaction;
+  s.residual = ev_.relative_residual();
+}
+
+double Tracer::lambda_scale(double lambda) const {
+  return std::max(std::abs(lambda), lambda_floor * std::abs(o_.lambda_end));
+}
+
+Summary Tracer::stopped(const Solved& s) {
+  return finish(Termination::stopped, fmt::format("stopped at lambda = {:.17g}", s.x.lambda));
+}
+
+Summary Tracer::finish(Termination t, std::string message) {
+  summary_.termination = t;
+  summary_.message = std::move(message);
+  linalg::SolverStats st = solver_->stats();  // plus those of solvers replaced after pinning
+  st.analyze_seconds += past_.analyze_seconds;
+  st.factorize_seconds += past_.factorize_seconds;
+  st.solve_seconds += past_.solve_seconds;
+  st.factorizations += past_.factorizations;
+  st.solves += past_.solves;
+  take_solver_stats(summary_, st);
+  measure_band(m_, summary_);
+  summary_.total_seconds = std::chrono::duration<double>(Clock::now() - start_).count();
+  return summary_;
+}
+
+}  // namespace lagrain::continuation

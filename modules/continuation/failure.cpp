@@ -1,0 +1,142 @@
+// Failure of interactions: the most loaded pair, the point on the step where the first threshold
+// is reached (the one root finder), and settling there: the pairs let go at fixed lambda, clusters
+// cut loose pinned, the cascade of pairs the new state overloads.
+module;
+#include <algorithm>
+#include <cmath>
+#include <string>
+#include <utility>
+#include <vector>
+#include <fmt/format.h>
+module lagrain.continuation;
+import :tracer;
+import lagrain.energies;
+import lagrain.assembly;
+import lagrain.linalg;
+
+namespace lagrain::continuation {
+
+// The most loaded pair that can still fail at u; with `hits`, also every pair at >= at_least.
+Overload Tracer::overload(const std::vector<double>& u, std::vector<Overload>* hits, double at_least) const {
+  Overload worst;
+  for (std::size_t p = 0; p < m_.pairs.size(); ++p) {
+    if (!active_[p]) continue;
+    const energies::PairState st = assembly::pair_state(m_, p, u);
+    const auto& L = m_.limits[p];
+    const auto e = energies::strains(m_.geometry[p], st);
+    Overload o{0, static_cast<int>(p), "none"};
+    const auto consider = [&](double measure, double limit, const char* name) {
+      if (std::isfinite(limit) && measure / limit > o.ratio) o = {measure / limit, static_cast<int>(p), name};
+    };
+    consider(m_.stretch_both_signs ? std::abs(e.stretch) : e.stretch, L.stretch, "stretch");
+    consider(std::abs(e.slide), L.slide, "slide");
+    consider(std::abs(e.bend), L.bend, "bend");
+    if (std::isfinite(L.energy)) consider(energies::energy(m_.geometry[p], m_.constants[p], st).total(), L.energy, "energy");
+    if (hits && o.ratio >= at_least) hits->push_back(o);
+    if (o.ratio > worst.ratio) worst = o;
+  }
+  return worst;
+}
+
+// Tangent components follow their unknowns when the free set changes.
+Tangent Tracer::remap(const Tangent& t, const std::vector<int>& old_free_dofs) const {
+  Tangent r{std::vector<double>(m_.free(), 0.0), t.lambda};
+  for (std::size_t f = 0; f < old_free_dofs.size(); ++f)
+    if (const int g = m_.free_index[old_free_dofs[f]]; g >= 0) r.u[g] = t.u[f];
+  return r;
+}
+
+// From the located state sc: the pairs at their threshold fail; equilibrium is found again at the
+// same lambda by ramping their stiffness to zero (so a brittle break needs no dynamic jump), clusters
+// cut loose are pinned in their free rigid modes, and pairs the new state overloads fail in turn
+// (worst first) until none is. Each settled state is recorded with event = failure.
+bool Tracer::settle(Solved& cur, Tangent& t0, std::string& why) {
+  std::vector<Overload> hits;
+  overload(cur.x.u, &hits, 1 - simultaneous_failure);
+  while (!hits.empty()) {
+    std::vector<energies::PairConstants> k;
+    for (const auto& h : hits) {
+      active_[h.pair] = 0;
+      k.push_back(m_.constants[h.pair]);
+    }
+    Point x = cur.x;
+    double tau = 0, dtau = 1;
+    int its = 0;
+    std::vector<double> hist;
+    bool pinned = false;
+    while (tau < 1) {
+      const double next = std::min(1.0, tau + dtau);
+      for (std::size_t h = 0; h < hits.size(); ++h)
+        m_.constants[hits[h].pair] = {(1 - next) * k[h].a, (1 - next) * k[h].b, (1 - next) * k[h].c};
+      if (next == 1 && !pinned) {
+        pinned = true;
+        const auto support = assembly::rigid_support(m_, active_);
+        if (!support.pins.empty()) {
+          const auto old_free = m_.free_dofs;
+          assembly::freeze(m_, support.pins, x.u);
+          summary_.pinned += static_cast<int>(support.pins.size());
+          rebuild();
+          t0 = remap(t0, old_free);
+        }
+      }
+      Point y = x;
+      hist.clear();
+      if (correct(y, nullptr, its, hist)) {
+        x = std::move(y);
+        tau = next;
+        dtau = std::min(1.0, 2 * dtau);
+      } else if ((dtau *= 0.5) < min_ramp) {
+        why = fmt::format("after pair {} failed at lambda = {:.17g}, no equilibrium was found with its stiffness "
+                          "ramped down to {:.3g} of its value",
+                          hits[0].pair, cur.x.lambda, 1 - tau);
+        return false;
+      }
+    }
+    Solved out;
+    out.x = std::move(x);
+    out.iterations = its;
+    out.history = std::move(hist);
+    keep(out);
+    out.singular = factorize() == linalg::FactorStatus::singular;
+    out.negative = negative_;
+    oriented_tangent(out, t0);
+    std::vector<std::pair<int, std::string>> broken;
+    for (const auto& h : hits) broken.push_back({h.pair, h.criterion});
+    if (!record(out, Event::failure, 0, "", broken)) return false;
+    cur = std::move(out);
+    hits.clear();
+    const Overload worst = overload(cur.x.u, &hits, 1.0);  // the cascade: the worst first
+    std::erase_if(hits, [&](const Overload& h) { return h.ratio < worst.ratio * (1 - simultaneous_failure); });
+  }
+  return true;
+}
+
+// The first threshold reached between s0 (below) and s1 (at or over): Illinois on the largest
+// ratio minus one, until |lambda_a - lambda_b| <= locate_tolerance |lambda|.
+Solved Tracer::locate_failure(const Solved& s0, const Tangent& t0, double ds, Solved s1) {
+  Solved sa, sb = std::move(s1);
+  bool a_interior = false;
+  RootSearch search;
+  Bracket br{0, ds, overload(s0.x.u).ratio - 1, overload(sb.x.u).ratio - 1};
+  search.done = [&](const Bracket& now) {
+    const double la = a_interior ? sa.x.lambda : s0.x.lambda;
+    return std::abs(sb.x.lambda - la) <= locate_tolerance * lambda_scale(sb.x.lambda) || now.fb <= overload_resolved;
+  };
+  search.trial = [&](double c, double& fc) {
+    Solved sc;
+    if (!advance(s0, t0, c, false, sc)) return Side::failed;
+    if (sc.singular) return Side::stop;
+    fc = overload(sc.x.u).ratio - 1;
+    if (fc >= 0) {
+      sb = std::move(sc);
+      return Side::upper;
+    }
+    sa = std::move(sc);
+    a_interior = true;
+    return Side::lower;
+  };
+  br = illinois(br, search);
+  return a_interior && -br.fa < br.fb ? sa : sb;
+}
+
+}  // namespace lagrain::continuation

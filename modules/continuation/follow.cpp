@@ -1,0 +1,356 @@
+// The path loop: from the reference state (or a path state), one step after another, each
+// converged step recorded, the events that end a step (a failure threshold, a fold, a bifurcation,
+// the first step of a switched branch) each handled by a function of its own; and the path state.
+module;
+#include <algorithm>
+#include <cmath>
+#include <cstdlib>
+#include <optional>
+#include <string>
+#include <utility>
+#include <vector>
+#include <fmt/format.h>
+module lagrain.continuation;
+import :tracer;
+import lagrain.scene;
+import lagrain.assembly;
+import lagrain.linalg;
+
+namespace lagrain::continuation {
+
+Summary Tracer::run() {
+  start_ = Clock::now();
+  Solved s0;
+  s0.x = {std::vector<double>(m_.dofs(), 0.0), 0.0};
+  if (!evaluate(s0.x)) return finish(Termination::no_convergence, "non-finite energy at the reference state");
+  s0.history = {ev_.relative_residual()};
+  if (factorize() == linalg::FactorStatus::singular) {
+    keep(s0);
+    s0.negative = negative_;
+    record(s0, Event::none, 0);
+    return finish(Termination::singular,
+                  "K_ff is singular at the reference state: some grains or rigid-body motions are not held by "
+                  "any constraint or interaction");
+  }
+  setup_norm();
+  keep(s0);
+  s0.t = tangent_;
+  s0.negative = negative_;
+  if (!record(s0, Event::none, 0)) return finish(Termination::stopped, "stopped after step 0");
+  Loop loop{o_.step, s0.t, s0.negative, sign(s0.t.lambda), 0, {}};
+  return follow(std::move(s0), loop);
+}
+
+// Goes on from a path state: the model's split and the failed pairs as they were, the last
+// equilibrium re-evaluated (the same numbers: assembly is deterministic), the loop state restored.
+// A state with step 0 (a branch point) starts a new record: its equilibrium is step 0.
+Summary Tracer::start(const PathState& c) {
+  start_ = Clock::now();
+  if (c.u.size() != static_cast<std::size_t>(m_.dofs()) || c.active.size() != m_.pairs.size())
+    return finish(Termination::no_convergence,
+                  fmt::format("the path state ({} unknowns, {} pairs) is not one of this model ({}, {})", c.u.size(),
+                              c.active.size(), m_.dofs(), m_.pairs.size()));
+  assembly::set_prescribed(m_, c.prescribed_dofs, c.ubar, c.u0);
+  active_ = c.active;
+  for (std::size_t p = 0; p < active_.size(); ++p)
+    if (!active_[p]) m_.constants[p] = {0, 0, 0};
+  rebuild();
+  mode_ = c.mode;
+  psi2_ = c.psi2;
+  s0_ = c.s0;
+  arc_ = c.arc;
+  step_ = c.step;
+  summary_.steps = c.steps;
+  summary_.iterations = c.iterations;
+  summary_.cutbacks = c.cutbacks;
+  summary_.pinned = c.pinned;
+  summary_.critical = c.critical;
+  summary_.broken = c.broken;
+  Solved s0;
+  s0.x = {c.u, c.lambda};
+  if (!evaluate(s0.x)) return finish(Termination::no_convergence, "the path state's equilibrium is not finite");
+  keep(s0);
+  s0.singular = factorize() == linalg::FactorStatus::singular;
+  s0.negative = negative_;
+  s0.t = {c.tangent, c.tangent_lambda};
+  s0.history = {s0.residual};
+  summary_.final_lambda = c.lambda;
+  if (c.step == 0 && !record(s0, Event::none, 0)) return stopped(s0);
+  Loop loop{c.ds, s0.t, c.neg_ref, c.lambda_sign, c.refinements, {c.known, c.known_lambda}};
+  return follow(std::move(s0), loop);
+}
+
+PathState Tracer::state(const Solved& s0, const Loop& l) const {
+  PathState c;
+  c.step = step_, c.arc = arc_, c.ds = l.ds;
+  c.neg_ref = l.neg_ref, c.lambda_sign = l.lambda_sign, c.refinements = l.refinements;
+  c.lambda = s0.x.lambda, c.u = s0.x.u;
+  c.tangent_lambda = l.t0.lambda, c.tangent = l.t0.u;
+  c.mode = mode_, c.active = active_;
+  c.prescribed_dofs = m_.prescribed_dofs, c.ubar = m_.ubar, c.u0 = m_.u0;
+  c.psi2 = psi2_, c.s0 = s0_;
+  c.steps = summary_.steps, c.iterations = summary_.iterations, c.cutbacks = summary_.cutbacks;
+  c.pinned = summary_.pinned, c.critical = summary_.critical, c.broken = summary_.broken;
+  c.known_lambda = l.known.lambda, c.known = l.known.u;
+  return c;
+}
+
+// The next step starts from `next`, along its tangent, with its inertia and lambda direction.
+void Tracer::go_on(Solved& s0, Solved next, Loop& loop, int negative, int lambda_sign) {
+  loop.t0 = next.t;
+  loop.neg_ref = negative;
+  loop.lambda_sign = lambda_sign;
+  loop.refinements = 0;
+  s0 = std::move(next);
+}
+
+Summary Tracer::follow(Solved s0, Loop& loop) {
+  while (summary_.steps < o_.max_steps) {
+    if (checkpoint_) checkpoint_(state(s0, loop));
+    std::optional<Summary> end;
+    if (!loop.known.u.empty()) {
+      end = on_switch(s0, loop);
+    } else {
+      Solved s1;
+      if (!advance(s0, loop.t0, loop.ds, true, s1)) {
+        end = on_cut_back(s0, s1, loop);
+      } else if (s1.singular) {
+        record(s1, Event::none, loop.ds);
+        return finish(Termination::singular,
+                      fmt::format("K_ff is singular at lambda = {:.17g} (step {}): the path cannot be continued "
+                                  "from there",
+                                  s1.x.lambda, step_ - 1));
+      } else if (riks_ && mdot(s1.t, loop.t0) < max_turn * s0_ && loop.refinements < max_refinements) {
+        ++loop.refinements;  // the tangent turned too far within one step: it may have cut a corner
+        loop.ds *= 0.5;      // from one branch to another at a branch point; take it in smaller steps
+      } else if (!m_.limits.empty() && overload(s1.x.u).ratio >= 1) {
+        end = on_failure(s0, std::move(s1), loop);
+      } else if (const Crossing c = crossing(s1, loop); c == Crossing::fold) {
+        end = on_limit(s0, std::move(s1), loop);
+      } else if (c == Crossing::turning_branch_point) {
+        end = on_turning_branch_point(s0, std::move(s1), loop);
+      } else if (c == Crossing::branch_point) {
+        end = on_bifurcation(s0, std::move(s1), loop);
+      } else {
+        end = on_regular(s0, std::move(s1), loop);
+      }
+    }
+    if (end) return *end;
+  }
+  return finish(Termination::step_limit, fmt::format("max_steps = {} reached at lambda = {:.17g} before lambda_end",
+                                                     o_.max_steps, s0.x.lambda));
+}
+
+std::optional<Summary> Tracer::on_cut_back(const Solved& s0, const Solved& s1, Loop& loop) {
+  ++summary_.cutbacks;
+  loop.ds *= 0.5;
+  if (loop.ds >= o_.min_step * o_.step) return std::nullopt;
+  const double last = s1.history.empty() ? NAN : s1.history.back();
+  return finish(Termination::no_convergence,
+                riks_ ? fmt::format("riks: no equilibrium found beyond lambda = {:.17g} (arc-length step cut back "
+                                    "to {:.3g} < min_step * step; last relative residual {:.3g})",
+                                    s0.x.lambda, loop.ds, last)
+                      : fmt::format("newton (load control): no equilibrium found beyond lambda = {:.17g} (increment "
+                                    "cut back to {:.3g}; last relative residual {:.3g}): the path likely turns back "
+                                    "in lambda here (a limit point); method = \"riks\" passes it",
+                                    s0.x.lambda, loop.ds, last));
+}
+
+std::optional<Summary> Tracer::on_regular(Solved& s0, Solved s1, Loop& loop) {
+  if (!record(s1, Event::none, arc(s0, s1))) return stopped(s1);
+  if (s1.landed)
+    return finish(Termination::reached_end, fmt::format("the path reached lambda_end = {:.17g}", o_.lambda_end));
+  if (riks_) {
+    loop.ds *= std::clamp(std::sqrt(double(o_.target_iterations) / std::max(s1.iterations, 1)), min_growth, max_growth);
+    loop.ds = std::clamp(loop.ds, o_.min_step * o_.step, o_.max_step * o_.step);
+  }  // load control keeps its increment; once cut back it stays cut back
+  const int negative = s1.negative, lambda_sign = sign(s1.t.lambda);
+  go_on(s0, std::move(s1), loop, negative, lambda_sign);
+  return std::nullopt;
+}
+
+// A pair reaches its threshold within the step: cut it back to where it first does, and settle.
+std::optional<Summary> Tracer::on_failure(Solved& s0, Solved s1, Loop& loop) {
+  Solved sc = locate_failure(s0, loop.t0, loop.ds, std::move(s1));
+  if (!record(sc, Event::none, arc(s0, sc))) return stopped(sc);
+  std::string why;
+  Tangent t0 = sc.t;
+  if (!settle(sc, t0, why)) return why.empty() ? stopped(sc) : finish(Termination::no_convergence, why);
+  if (m_.free() == 0) return all_prescribed(sc);
+  const int negative = sc.negative, lambda_sign = sign(sc.t.lambda);
+  go_on(s0, std::move(sc), loop, negative, lambda_sign);
+  return std::nullopt;
+}
+
+// What the step from the loop's references to s1 crossed. The sign of the bordered Jacobian's
+// determinant is (-1)^(negative eigenvalues) sign(dlambda/ds): at a fold both factors change, at a
+// branch point one. A branch point where dlambda/ds turns (the inertia unchanged) is where a
+// switched branch meets another: an asymmetric branch of a symmetric arch rejoining its symmetric
+// path, whose two halves meet there.
+Crossing Tracer::crossing(const Solved& s1, const Loop& loop) const {
+  const bool turned = riks_ && sign(s1.t.lambda) != loop.lambda_sign;
+  const int crossed = std::abs(s1.negative - loop.neg_ref);
+  if (turned && crossed == 1) return Crossing::fold;
+  if (turned && crossed == 0) return Crossing::turning_branch_point;
+  if (turned && loop.refinements >= max_refinements) return crossed % 2 ? Crossing::fold : Crossing::branch_point;
+  return turned || crossed > 0 ? Crossing::branch_point : Crossing::none;
+}
+
+std::optional<Summary> Tracer::on_limit(Solved& s0, Solved s1, Loop& loop) {
+  Solved sc = locate_limit(s0, loop.t0, loop.ds, s1);
+  if (!record(sc, Event::limit, arc(s0, sc), "passed", {}, loop.neg_ref, s1.negative)) return stopped(sc);
+  go_on(s0, std::move(sc), loop, s1.negative, sign(s1.t.lambda));  // the references of the far side
+  return std::nullopt;
+}
+
+std::optional<Summary> Tracer::on_bifurcation(Solved& s0, Solved s1, Loop& loop) {
+  const int before = loop.neg_ref, after = s1.negative;
+  const bool turned = riks_ && sign(s1.t.lambda) != loop.lambda_sign;  // with several crossings: separate them
+  if ((std::abs(after - before) > 1 || turned) && loop.refinements < max_refinements) {
+    loop.ds *= 0.5;  // one crossing per step, so that "simple" is judged from well-separated points
+    ++loop.refinements;
+    return std::nullopt;
+  }
+  Solved sc = locate_bifurcation(s0, loop.t0, loop.ds, std::move(s1));
+  sc.t = known_tangent(sc, loop.t0);  // the tangent computed at the point itself is not defined
+  const bool simple = std::abs(after - before) == 1;
+  const bool switching = riks_ && simple && o_.branch == scene::Branch::switch_branch;
+  const char* what = switching ? "switched" : !riks_ ? "stayed (load control cannot switch)"
+                                : !simple ? "stayed (not simple)" : "stayed";
+  if (!record(sc, Event::bifurcation, arc(s0, sc), what, {}, before, after)) return stopped(sc);
+  loop.ds = std::min(std::ldexp(loop.ds, loop.refinements), o_.max_step * o_.step);  // undo the isolating halvings
+  loop.refinements = 0;
+  if (riks_ && simple) {
+    Loop seed = loop;
+    seed.t0 = switch_tangent(sc, sc.t);
+    seed.known = sc.t;
+    summary_.branch_points.push_back(branch_point(sc, seed, after));
+  }
+  if (switching) {
+    loop.known = sc.t;  // the references are set by the switch's first step
+    loop.t0 = switch_tangent(sc, sc.t);
+    s0 = std::move(sc);
+  } else {
+    const int lambda_sign = sign(sc.t.lambda);
+    go_on(s0, std::move(sc), loop, after, lambda_sign);
+  }
+  return std::nullopt;
+}
+
+// A branch point where dlambda/ds turns and the inertia does not: located as a fold is (on
+// dlambda/ds); with branch = "switch" the path takes the other branch through it, the half that
+// goes on the way the path came (its tangent . the arriving one > 0); otherwise it goes on
+// through it along the branch it came on.
+std::optional<Summary> Tracer::on_turning_branch_point(Solved& s0, Solved s1, Loop& loop) {
+  const int negative = s1.negative, lambda_sign = sign(s1.t.lambda);
+  Solved sc = locate_limit(s0, loop.t0, loop.ds, std::move(s1));
+  evaluate(sc.x);  // its factorisation, for the mode
+  factorize();
+  sc.mu = nearest_eigenvalue(mode_);
+  sc.mode = mode_;
+  sc.t = known_tangent(sc, loop.t0);
+  const bool switching = o_.branch == scene::Branch::switch_branch;
+  const char* what = switching ? "switched (branches meet)" : "passed (branches meet; stayed)";
+  if (!record(sc, Event::bifurcation, arc(s0, sc), what, {}, loop.neg_ref, negative)) return stopped(sc);
+  Loop seed = loop;
+  seed.t0 = switch_tangent(sc, sc.t);
+  if (mdot(seed.t0, loop.t0) < 0) flip(seed.t0);  // the half that goes on the way the path came
+  seed.known = sc.t;
+  summary_.branch_points.push_back(branch_point(sc, seed, negative));
+  if (switching) {
+    loop.known = seed.known;
+    loop.t0 = seed.t0;
+    s0 = std::move(sc);
+  } else {
+    go_on(s0, std::move(sc), loop, negative, lambda_sign);
+  }
+  return std::nullopt;
+}
+
+// The first step of a switched branch; if it never leaves the known branch, the path stays on it.
+std::optional<Summary> Tracer::on_switch(Solved& s0, Loop& loop) {
+  const double ds = loop.ds;
+  Solved s1;
+  if (leave(s0, loop, s1)) {
+    loop.known = {};
+    return on_regular(s0, std::move(s1), loop);  // the references of the new branch, from its first state
+  }
+  if (summary_.critical.empty())  // a branch point of the diagram: there is nothing to stay on
+    return finish(Termination::no_convergence,
+                  fmt::format("the first step from the branch point at lambda = {:.17g} did not leave the known "
+                              "branch (tried down to arc length {:.3g})",
+                              s0.x.lambda, loop.ds));
+  auto& point = summary_.critical.back();
+  point.branch = "switch failed (the first step fell back onto the known branch): stayed";
+  loop.t0 = loop.known;
+  loop.known = {};
+  loop.ds = ds;
+  loop.neg_ref = point.after;
+  loop.lambda_sign = sign(loop.t0.lambda);
+  return std::nullopt;
+}
+
+// A new branch's start at a bifurcation: a path state that begins a record of its own.
+PathState Tracer::branch_point(const Solved& sc, const Loop& seed, int after) const {
+  PathState c = state(sc, seed);
+  c.step = 0, c.arc = 0, c.steps = 0, c.iterations = 0, c.cutbacks = 0;
+  c.critical.clear();
+  c.broken.clear();
+  c.neg_ref = after, c.lambda_sign = sign(seed.t0.lambda);
+  c.mode = sc.mode;
+  return c;
+}
+
+bool Tracer::record(const Solved& sv, Event event, double ds, const char* branch,
+                    const std::vector<std::pair<int, std::string>>& broken, int before, int after) {
+  Step s;
+  for (const auto& [pair, criterion] : broken) {
+    s.broken.push_back(pair);
+    s.criteria.push_back(criterion);
+    summary_.broken.push_back({pair, step_, sv.x.lambda, criterion});
+  }
+  s.step = step_;
+  s.lambda = sv.x.lambda;
+  s.stretch = sv.stretch;
+  s.bend = sv.bend;
+  s.slide = sv.slide;
+  s.reaction = sv.reaction;
+  s.load_displacement = sv.load_displacement;
+  s.iterations = sv.iterations;
+  s.residual = sv.residual;
+  s.negative_eigenvalues = sv.negative;
+  s.event = event;
+  arc_ += ds;
+  s.arc_length = arc_;
+  s.dlambda_ds = sv.t.lambda;
+  s.tangent = sv.t.u;
+  s.history = sv.history;
+  s.u = sv.x.u;
+  summary_.final_lambda = sv.x.lambda;
+  if (step_ > 0) summary_.steps = step_;
+  if (event == Event::limit || event == Event::bifurcation)
+    summary_.critical.push_back({step_, sv.x.lambda, event, branch, before, after});
+  ++step_;
+  return observer_ ? observer_(s) : true;
+}
+
+// Failure left no free unknown: the rest of the path is the prescribed motion alone.
+Summary Tracer::all_prescribed(Solved s) {
+  s.x.lambda = o_.lambda_end;
+  evaluate(s.x);
+  keep(s);
+  s.negative = 0;
+  if (!record(s, Event::none, 0)) return stopped(s);
+  return finish(Termination::reached_end,
+                fmt::format("every remaining unknown is prescribed or pinned after failures; the path reached "
+                            "lambda_end = {:.17g}", o_.lambda_end));
+}
+
+Summary trace(const assembly::Model& model, const scene::PathOptions& options, const Observer& observer,
+              const CheckpointSink& checkpoint, const PathState* start) {
+  if (options.method == scene::Method::relax) return relax(model, options, observer);
+  Tracer tracer(model, options, observer, checkpoint);
+  return start ? tracer.start(*start) : tracer.run();
+}
+
+}  // namespace lagrain::continuation

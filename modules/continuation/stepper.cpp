@@ -1,0 +1,129 @@
+// One step of the path: the Newton corrector (in the hyperplane normal to the predictor for Riks,
+// at fixed lambda for load control), the predictor of each strategy, landing on lambda_end, and
+// the tests that reject a step which jumped to another branch.
+module;
+#include <algorithm>
+#include <cmath>
+#include <utility>
+#include <vector>
+module lagrain.continuation;
+import :tracer;
+import lagrain.linalg;
+
+namespace lagrain::continuation {
+
+// Newton corrector from x. With a plane (Riks), iterates in the hyperplane normal to it in the
+// scaled norm; without, at fixed lambda. Leaves ev_ evaluated (with K_ff) at the converged x.
+bool Tracer::correct(Point& x, const Tangent* plane, int& iterations, std::vector<double>& history) {
+  double previous = INFINITY;
+  int growth = 0, its = 0;
+  for (;;) {
+    if (!evaluate(x)) return false;
+    const double rel = ev_.relative_residual();
+    history.push_back(rel);
+    if (rel <= o_.tolerance) {
+      iterations += its;
+      return true;
+    }
+    if (its >= o_.max_iterations) return false;
+    if (rel > previous && ++growth >= diverging_growths) return false;  // diverging: cut the step back
+    previous = rel;
+    if (factorize() == linalg::FactorStatus::singular) return false;
+    rhs_.resize(ev_.residual.size());
+    for (std::size_t f = 0; f < rhs_.size(); ++f) rhs_[f] = -ev_.residual[f];
+    solver_->solve(rhs_, du_);
+    double dl = 0;
+    if (plane) {
+      const auto v = velocity();
+      dl = -wdot(plane->u, du_) / (wdot(plane->u, v) + psi2_ * plane->lambda);
+      for (std::size_t f = 0; f < du_.size(); ++f) du_[f] += dl * v[f];
+    }
+    for (int f = 0; f < m_.free(); ++f) x.u[m_.free_dofs[f]] += du_[f];
+    x.lambda += dl;
+    ++its;
+    ++summary_.iterations;
+  }
+}
+
+bool Tracer::crossed_end(double lambda) const { return (lambda - o_.lambda_end) * dir_ >= 0; }
+
+// From the equilibrium x0 with tangent t0, a step of length sigma: arc length (riks) or lambda
+// increment (newton). With `land`, a step that passes lambda_end is redone at lambda_end.
+bool Tracer::advance(const Solved& s0, const Tangent& t0, double sigma, bool land, Solved& out) {
+  const Point& x0 = s0.x;
+  out = Solved{};
+  Point x = x0;
+  if (riks_) {
+    for (int f = 0; f < m_.free(); ++f) x.u[m_.free_dofs[f]] += sigma * t0.u[f];
+    x.lambda += sigma * t0.lambda;
+    const Point predicted = x;
+    if (!correct(x, &t0, out.iterations, out.history)) return false;
+    if (jumped(x0, predicted, x)) return false;
+    if (land && crossed_end(x.lambda)) {
+      // Land exactly on lambda_end: Newton at fixed lambda from the interpolated state.
+      const double t = (o_.lambda_end - x0.lambda) / (x.lambda - x0.lambda);
+      for (int f = 0; f < m_.free(); ++f) {
+        const int d = m_.free_dofs[f];
+        x.u[d] = x0.u[d] + t * (x.u[d] - x0.u[d]);
+      }
+      x.lambda = o_.lambda_end;
+      if (!correct(x, nullptr, out.iterations, out.history)) return false;
+      out.landed = true;
+    }
+  } else {
+    double l1 = x0.lambda + dir_ * sigma;
+    // A running sum of increments misses lambda_end by round-off: that is the last step, not a
+    // tiny extra one.
+    if (land && (crossed_end(l1) || std::abs(l1 - o_.lambda_end) <= land_roundoff * o_.step)) {
+      l1 = o_.lambda_end;
+      out.landed = true;
+    }
+    for (int f = 0; f < m_.free(); ++f) x.u[m_.free_dofs[f]] += (l1 - x0.lambda) * t0.u[f] / t0.lambda;
+    x.lambda = l1;
+    if (!correct(x, nullptr, out.iterations, out.history)) return false;
+  }
+  out.x = std::move(x);
+  keep(out);
+  if (!riks_ && !same_branch(s0, out)) return false;
+  out.singular = factorize() == linalg::FactorStatus::singular;
+  out.negative = negative_;
+  oriented_tangent(out, t0);
+  return true;
+}
+
+// A corrector that moved the state farther than the predictor did has left the branch it started
+// on (a jump over a fold to another branch): the step is treated as not converged.
+bool Tracer::jumped(const Point& x0, const Point& predicted, const Point& x) const {
+  double moved = 0, corrected = 0;
+  for (int f = 0; f < m_.free(); ++f) {
+    const int d = m_.free_dofs[f];
+    moved += weight_[f] * (predicted.u[d] - x0.u[d]) * (predicted.u[d] - x0.u[d]);
+    corrected += weight_[f] * (x.u[d] - predicted.u[d]) * (x.u[d] - predicted.u[d]);
+  }
+  moved += psi2_ * (predicted.lambda - x0.lambda) * (predicted.lambda - x0.lambda);
+  corrected += psi2_ * (x.lambda - predicted.lambda) * (x.lambda - predicted.lambda);
+  return corrected > moved;
+}
+
+// Load control: along one branch the potential at equilibrium obeys dPi/dlambda = R - f.u, so
+// its increment must match the trapezoid of that; a jump over a fold to another branch releases
+// a finite energy that no small increment matches (the predictor is unbounded near the fold, so
+// the distance test of Riks cannot see it).
+bool Tracer::same_branch(const Solved& a, const Solved& b) const {
+  const double Pa = a.stretch + a.bend + a.slide - a.x.lambda * a.load_displacement;
+  const double Pb = b.stretch + b.bend + b.slide - b.x.lambda * b.load_displacement;
+  const double Ga = a.reaction - a.load_displacement, Gb = b.reaction - b.load_displacement;
+  const double dl = b.x.lambda - a.x.lambda;
+  const double mismatch = std::abs((Pb - Pa) - 0.5 * (Ga + Gb) * dl);
+  return mismatch <= energy_mismatch * 0.5 * (std::abs(Ga) + std::abs(Gb)) * std::abs(dl) +
+                         1e-12 * (std::abs(Pa) + std::abs(Pb));  // plus the energies' round-off
+}
+
+// The step between two states in the scaled norm.
+double Tracer::arc(const Solved& a, const Solved& b) const {
+  Tangent d{std::vector<double>(m_.free()), b.x.lambda - a.x.lambda};
+  for (int f = 0; f < m_.free(); ++f) d.u[f] = b.x.u[m_.free_dofs[f]] - a.x.u[m_.free_dofs[f]];
+  return std::sqrt(mdot(d, d) / s0_);
+}
+
+}  // namespace lagrain::continuation

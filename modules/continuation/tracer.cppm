@@ -1,0 +1,219 @@
+// lagrain.continuation:tracer — the path follower's state and the declarations of its parts, each
+// defined in a file of its own: engine.cpp (evaluation, factorisation, the metric), tangent.cpp
+// (the bordered tangent), stepper.cpp (Riks and load control steps), critical.cpp (folds,
+// bifurcations, branch switching), failure.cpp (interactions that fail), follow.cpp (the path loop
+// and the path state), root.cpp (the one bracketing root finder). Not exported.
+module;
+#include <chrono>
+#include <cmath>
+#include <functional>
+#include <memory>
+#include <optional>
+#include <string>
+#include <utility>
+#include <vector>
+module lagrain.continuation:tracer;
+import :types;
+import lagrain.scene;
+import lagrain.assembly;
+import lagrain.linalg;
+
+namespace lagrain::continuation {
+
+// Critical points and failure thresholds are located until |lambda_a - lambda_b| <= this |lambda|.
+inline constexpr double locate_tolerance = 1e-7;
+// The lambda scale never falls below this times |lambda_end| (a critical point near lambda = 0).
+inline constexpr double lambda_floor = 1e-6;
+// Halvings of one step at most to separate eigenvalue crossings (one per step: "simple" is judged).
+inline constexpr int max_refinements = 40;
+// Load control: energy balance slack (relative) before a step counts as a jump to another branch.
+inline constexpr double energy_mismatch = 0.05;
+// Residual growths in one corrector before it is taken as diverging and the step cut back.
+inline constexpr int diverging_growths = 3;
+// Trial points at most per location (fold; bifurcation and failure threshold).
+inline constexpr int limit_trials = 60, locate_trials = 100;
+// Pairs within this (relative) of their threshold fail together with the first.
+inline constexpr double simultaneous_failure = 1e-6;
+// A failure point whose largest ratio exceeds one by less than this is located.
+inline constexpr double overload_resolved = 1e-12;
+// The smallest stiffness-ramp increment when failed pairs are let go; below it the run fails.
+inline constexpr double min_ramp = 1.0 / 1024;
+// Load control: a running sum of increments within this times `step` of lambda_end lands on it.
+inline constexpr double land_roundoff = 1e-9;
+// Riks: the step changes by at most these factors per step (sqrt of target / used iterations).
+inline constexpr double min_growth = 0.5, max_growth = 2.0;
+// Inverse iteration: at most this many solves, until the eigenvalue moves by less than the tolerance.
+inline constexpr int eigen_iterations = 60;
+inline constexpr double eigen_tolerance = 1e-10;
+// The share of a generic vector mixed into a warm start (it must not lack the sought mode).
+inline constexpr double warm_mix = 1e-3;
+// Bordered tangent: refinement sweeps against the true K_ff (they also mend a near-singular factor).
+inline constexpr int tangent_refinements = 4;
+// Singular K_ff: the fallback factorises K_ff + shift * max|diag| I and refines against K_ff.
+inline constexpr double singular_shift = 1e-9;
+// Riks: a step whose tangent turns by more than acos(max_turn) is halved (a corner from one
+// branch to another at a branch point would otherwise pass unseen).
+inline constexpr double max_turn = 0.8;
+// Branch switching: the first step is halved at most this many times until it leaves the known branch.
+inline constexpr int switch_tries = 5;
+
+using Clock = std::chrono::steady_clock;
+
+// A unit tangent (du_f/ds, dlambda/ds) in the scaled arc-length norm.
+struct Tangent {
+  std::vector<double> u;
+  double lambda = 0;
+};
+
+struct Point {
+  std::vector<double> u;  // all 3n unknowns
+  double lambda = 0;
+};
+
+// A converged equilibrium with what the solver learnt there.
+struct Solved {
+  Point x;
+  int iterations = 0;
+  std::vector<double> history;
+  Tangent t;                // unit tangent, oriented by the tangent the step started from
+  int negative = 0;         // negative eigenvalues of K_ff (not counting zero ones)
+  bool singular = false;    // K_ff singular to working precision
+  bool landed = false;      // lambda == lambda_end exactly
+  double stretch = 0, bend = 0, slide = 0, reaction = 0, residual = 0;
+  double load_displacement = 0;  // f . u: what lambda f works through
+  double mu = NAN;          // eigenvalue of K_ff nearest zero, when it was computed
+  std::vector<double> mode; // its eigenvector (free components, unit 2-norm)
+};
+
+inline int sign(double v) { return v > 0 ? 1 : v < 0 ? -1 : 0; }
+
+// Regula falsi with the Illinois modification over the step length sigma in [a, b], whose ends lie
+// on either side of a root of f (root.cpp). The one root finder of the path: folds, bifurcations
+// and failure thresholds.
+struct Bracket {
+  double a = 0, b = 0, fa = 0, fb = 0;
+};
+enum class Side { lower, upper, stop, failed };
+struct RootSearch {
+  // Solves at sigma = c, sets f(c) and says which end c replaces (lower: a), or that the search ends.
+  std::function<Side(double c, double& fc)> trial;
+  std::function<bool(const Bracket&)> done;       // the bracket is small enough
+  std::function<bool(const Bracket&)> secant_ok;  // when empty, always; otherwise bisect when false
+  int max_trials = locate_trials;
+};
+Bracket illinois(Bracket bracket, const RootSearch& search);
+
+// The most loaded pair that can still fail (failure.cpp).
+struct Overload {
+  double ratio = 0;  // largest measure / threshold of the pair
+  int pair = -1;
+  const char* criterion = "none";
+};
+
+// The references the path loop carries from step to step.
+struct Loop {
+  double ds = 0;
+  Tangent t0;            // the tangent the next step starts along
+  int neg_ref = 0, lambda_sign = 1;
+  int refinements = 0;   // halvings of this step to separate crossings
+  Tangent known;         // u non-empty: the next step switches branch; the known branch's tangent
+};
+
+// What a step crossed (follow.cpp).
+enum class Crossing { none, fold, branch_point, turning_branch_point };
+
+class Tracer {
+ public:
+  Tracer(const assembly::Model& model, const scene::PathOptions& options, const Observer& observer,
+         const CheckpointSink& checkpoint);
+  Summary run();                          // from the reference state
+  Summary start(const PathState& state);  // from a checkpoint or a branch point
+
+ private:
+  // engine.cpp: evaluation, linear algebra, the metric.
+  void rebuild();
+  bool evaluate(Point& x);
+  linalg::FactorStatus factorize();
+  double wdot(const std::vector<double>& a, const std::vector<double>& b) const;
+  double mdot(const Tangent& a, const Tangent& b) const;
+  std::vector<double> velocity();
+  Tangent normalised(Tangent t) const;
+  void setup_norm();
+  static void flip(Tangent& t);
+  double nearest_eigenvalue(std::vector<double>& mode);
+  void keep(Solved& s) const;
+  double lambda_scale(double lambda) const;
+  Summary finish(Termination t, std::string message);
+  Summary stopped(const Solved& s);
+
+  // tangent.cpp: the bordered (Keller) tangent at the current evaluation and factorisation.
+  Tangent bordered_tangent(const Tangent& t0, bool singular);
+  bool bordered_solve(linalg::SparseSolver& solver, const std::vector<double>& c, double d,
+                      std::vector<double>& z, double& zl);
+  void oriented_tangent(Solved& s, const Tangent& t0);
+
+  // stepper.cpp: one step, Riks or load control.
+  bool correct(Point& x, const Tangent* plane, int& iterations, std::vector<double>& history);
+  bool crossed_end(double lambda) const;
+  bool advance(const Solved& s0, const Tangent& t0, double sigma, bool land, Solved& out);
+  bool jumped(const Point& x0, const Point& predicted, const Point& x) const;
+  bool same_branch(const Solved& a, const Solved& b) const;
+  double arc(const Solved& a, const Solved& b) const;
+
+  // critical.cpp: folds and bifurcations, and leaving a branch at one.
+  Solved locate_limit(const Solved& s0, const Tangent& t0, double ds, Solved s1);
+  Solved locate_bifurcation(const Solved& s0, const Tangent& t0, double ds, Solved s1);
+  Tangent known_tangent(const Solved& sc, const Tangent& t0) const;
+  Tangent switch_tangent(const Solved& sc, const Tangent& known) const;
+  static Tangent combine(const Tangent& x, double a, const Tangent& y, double b);
+  std::pair<Tangent, Tangent> null_plane(const Solved& sc) const;
+  bool left_branch(const Solved& b, const Tangent& known, const Solved& s) const;
+  bool leave(const Solved& b, Loop& loop, Solved& out);
+
+  // failure.cpp: interactions that reach their thresholds.
+  Overload overload(const std::vector<double>& u, std::vector<Overload>* hits = nullptr,
+                    double at_least = INFINITY) const;
+  Solved locate_failure(const Solved& s0, const Tangent& t0, double ds, Solved s1);
+  Tangent remap(const Tangent& t, const std::vector<int>& old_free_dofs) const;
+  bool settle(Solved& cur, Tangent& t0, std::string& why);
+
+  // follow.cpp: the path loop and its events (a value ends the path), recording, the path state.
+  Summary follow(Solved s0, Loop& loop);
+  std::optional<Summary> on_cut_back(const Solved& s0, const Solved& s1, Loop& loop);
+  std::optional<Summary> on_regular(Solved& s0, Solved s1, Loop& loop);
+  std::optional<Summary> on_failure(Solved& s0, Solved s1, Loop& loop);
+  Crossing crossing(const Solved& s1, const Loop& loop) const;
+  std::optional<Summary> on_limit(Solved& s0, Solved s1, Loop& loop);
+  std::optional<Summary> on_turning_branch_point(Solved& s0, Solved s1, Loop& loop);
+  std::optional<Summary> on_bifurcation(Solved& s0, Solved s1, Loop& loop);
+  std::optional<Summary> on_switch(Solved& s0, Loop& loop);
+  void go_on(Solved& s0, Solved next, Loop& loop, int negative, int lambda_sign);
+  bool record(const Solved& sv, Event event, double ds, const char* branch = "",
+              const std::vector<std::pair<int, std::string>>& broken = {}, int before = 0, int after = 0);
+  PathState state(const Solved& s0, const Loop& l) const;
+  PathState branch_point(const Solved& sc, const Loop& seed, int after) const;
+  Summary all_prescribed(Solved s);
+
+  assembly::Model m_;  // a copy: failure removes pairs and pins what it cuts loose
+  const scene::PathOptions& o_;
+  const Observer& observer_;
+  const CheckpointSink& checkpoint_;
+  std::unique_ptr<assembly::Assembler> asm_;
+  std::unique_ptr<linalg::SparseSolver> solver_;
+  linalg::SolverStats past_;  // of solvers replaced after pinning
+  assembly::Evaluation ev_;
+  const bool riks_;
+  const int dir_;
+  std::vector<char> active_;  // per pair: not failed
+  std::vector<double> weight_, rhs_, du_, mode_;
+  double psi2_ = 1, s0_ = 1, arc_ = 0;
+  Tangent tangent_;
+  int negative_ = 0, step_ = 0;
+  Clock::time_point start_;
+  Summary summary_;
+};
+
+// Principal direction and spread of the broken pairs' reference midpoints (summary.cpp).
+void measure_band(const assembly::Model& model, Summary& summary);
+
+}  // namespace lagrain::continuation
