@@ -3,6 +3,7 @@
 //   lagrain bench                                     timings per Newton iteration (see README)
 //   lagrain gallery [--dir gallery] [--work out/gallery]   run every gallery scene, write gallery/images
 //   lagrain work-precision [--scene S] [--out DIR]    seconds against error of each method
+//   lagrain diagram SCENE.toml --out DIR [--no-frames] [--max-branches N]   the whole bifurcation diagram
 // Exit status: 0 path reached lambda_end; 1 the solve stopped early (converged steps kept);
 // 2 invalid scene or command line (nothing written).
 #include <CLI/CLI.hpp>
@@ -41,6 +42,15 @@ int main(int argc, char** argv) {
   std::string wp_scene = "gallery/shear-square.toml", wp_out = "gallery";
   wp->add_option("--scene", wp_scene, "scene file (TOML)")->capture_default_str();
   wp->add_option("--out", wp_out, "folder for work-precision.csv and work-precision.png")->capture_default_str();
+  auto* dia = cli.add_subcommand("diagram", "trace the primary path and both halves of every new branch met");
+  std::string dia_scene, dia_out;
+  app::DiagramOptions dia_options;
+  bool dia_no_frames = false;
+  dia->add_option("scene", dia_scene, "scene file (TOML)")->required();
+  dia->add_option("--out", dia_out, "folder for the branches' run folders, diagram.csv and diagram.png")->required();
+  dia->add_flag("--no-frames", dia_no_frames, "do not render PNG frames");
+  dia->add_option("--max-branches", dia_options.max_branches, "branches traced at most, the primary included")
+      ->capture_default_str();
   try {
     cli.parse(argc, argv);
   } catch (const CLI::ParseError& e) {
@@ -49,5 +59,9 @@ int main(int argc, char** argv) {
   if (*bench) return app::bench(bench_options);
   if (*gallery) return app::gallery(gallery_dir, work_dir);
   if (*wp) return app::work_precision(wp_scene, wp_out);
+  if (*dia) {
+    dia_options.frames = !dia_no_frames;
+    return app::diagram(dia_scene, dia_out, dia_options);
+  }
   return app::run(scene_file, out_dir, {.frames = !no_frames, .resume = resume});
 }

@@ -43,6 +43,16 @@ int gallery(const std::string& gallery_dir, const std::string& work_dir);
 // Returns 0, 1 if a run failed or a file could not be written, 2 for an invalid scene.
 int work_precision(const std::string& scene_file, const std::string& out_dir);
 
+// `lagrain diagram`: the primary path and, from every simple bifurcation met, both halves of the
+// new branch (recursively), each an ordinary run folder out_dir/branch-NN; out_dir/diagram.csv and
+// diagram.png. Returns 0, 1 if a branch failed (or a file could not be written), 2 for bad input.
+struct DiagramOptions {
+  bool frames = true;    // --no-frames turns them off whatever the scene says
+  int max_branches = 8;  // --max-branches: branches traced at most, the primary included
+  bool quiet = false;    // no summary lines, no progress
+};
+int diagram(const std::string& scene_file, const std::string& out_dir, const DiagramOptions& options = {});
+
 }  // namespace lagrain::app
 
 namespace lagrain::app {

@@ -26,7 +26,8 @@ Solved Tracer::locate_limit(const Solved& s0, const Tangent& t0, double ds, Solv
   search.trial = [&](double c, double& fc) {
     Solved sc;
     if (!advance(s0, t0, c, false, sc)) return Side::failed;
-    if (sc.singular) {  // singular to working precision: the fold itself
+    if (sc.singular) {  // the fold itself, to working precision; a singular factor miscounts the
+      sc.negative = s0.negative;  // other eigenvalues' signs, which are those of the side it came from
       fold = std::move(sc);
       singular = true;
       return Side::stop;
@@ -46,7 +47,9 @@ Solved Tracer::locate_limit(const Solved& s0, const Tangent& t0, double ds, Solv
 // is decided by its inertia; trial points come from the secant (Illinois) on the eigenvalue nearest
 // zero when its signs bracket as the crossing says, by bisection otherwise; until
 // |lambda_a - lambda_b| <= locate_tolerance |lambda|. A trial point that is singular is the point.
-Solved Tracer::locate_bifurcation(const Solved& s0, const Tangent& t0, double ds, Solved s1) {
+// With `beyond`, also the closest point on the far side (a path that stays goes on from there, so
+// that its next step does not cross the same eigenvalue again).
+Solved Tracer::locate_bifurcation(const Solved& s0, const Tangent& t0, double ds, Solved s1, Solved* beyond) {
   const int before = s0.negative, upward = s1.negative > before ? 1 : -1;
   s1.mu = nearest_eigenvalue(mode_);  // s1's factorisation is the current one
   s1.mode = mode_;
@@ -65,13 +68,16 @@ Solved Tracer::locate_bifurcation(const Solved& s0, const Tangent& t0, double ds
   search.trial = [&](double c, double& fc) {
     Solved sc;
     if (!advance(s0, t0, c, false, sc)) return Side::failed;
-    sc.mu = sc.singular ? 0.0 : nearest_eigenvalue(mode_);
-    sc.mode = mode_;
-    if (sc.singular) {
+    if (sc.singular) {  // the point itself, to working precision; a singular factor miscounts the
+      sc.negative = before;  // other eigenvalues' signs, which are those of the side it came from
+      sc.mu = 0;
+      sc.mode = mode_;
       point = std::move(sc);
       singular = true;
       return Side::stop;
     }
+    sc.mu = nearest_eigenvalue(mode_);
+    sc.mode = mode_;
     fc = sc.mu;
     if (sc.negative == before) {
       sa = std::move(sc);
@@ -82,7 +88,11 @@ Solved Tracer::locate_bifurcation(const Solved& s0, const Tangent& t0, double ds
     return Side::upper;
   };
   illinois({0, ds, sa.mu, sb.mu}, search);
-  if (singular) return point;
+  if (singular) {
+    if (beyond) *beyond = point, beyond->negative = sb.negative;  // going on, it is on the far side
+    return point;
+  }
+  if (beyond) *beyond = sb;
   // The before side: its inertia is the one the path had, and it is as close as the other.
   return a_interior ? sa : sb;
 }

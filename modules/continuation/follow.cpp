@@ -211,7 +211,8 @@ std::optional<Summary> Tracer::on_bifurcation(Solved& s0, Solved s1, Loop& loop)
     ++loop.refinements;
     return std::nullopt;
   }
-  Solved sc = locate_bifurcation(s0, loop.t0, loop.ds, std::move(s1));
+  Solved far;
+  Solved sc = locate_bifurcation(s0, loop.t0, loop.ds, std::move(s1), &far);
   sc.t = known_tangent(sc, loop.t0);  // the tangent computed at the point itself is not defined
   const bool simple = std::abs(after - before) == 1;
   const bool switching = riks_ && simple && o_.branch == scene::Branch::switch_branch;
@@ -230,9 +231,10 @@ std::optional<Summary> Tracer::on_bifurcation(Solved& s0, Solved s1, Loop& loop)
     loop.known = sc.t;  // the references are set by the switch's first step
     loop.t0 = switch_tangent(sc, sc.t);
     s0 = std::move(sc);
-  } else {
+  } else {  // from the far side, along the known branch
+    far.t = sc.t;
     const int lambda_sign = sign(sc.t.lambda);
-    go_on(s0, std::move(sc), loop, after, lambda_sign);
+    go_on(s0, std::move(far), loop, after, lambda_sign);
   }
   return std::nullopt;
 }

@@ -162,7 +162,7 @@ class Tracer {
 
   // critical.cpp: folds and bifurcations, and leaving a branch at one.
   Solved locate_limit(const Solved& s0, const Tangent& t0, double ds, Solved s1);
-  Solved locate_bifurcation(const Solved& s0, const Tangent& t0, double ds, Solved s1);
+  Solved locate_bifurcation(const Solved& s0, const Tangent& t0, double ds, Solved s1, Solved* beyond = nullptr);
   Tangent known_tangent(const Solved& sc, const Tangent& t0) const;
   Tangent switch_tangent(const Solved& sc, const Tangent& known) const;
   static Tangent combine(const Tangent& x, double a, const Tangent& y, double b);
