@@ -178,6 +178,18 @@ Vec null_vector(Dense_path& p, const Vec& z) {
 
 double lambda_of(const Sample& s, int nf) { return s.z[nf]; }
 
+// The independent path from the reference state, lambda increasing, in steps h (to past the second fold).
+constexpr double h = 0.05;
+std::vector<Sample> primary(Dense_path& p, double step) {
+  const int nf = p.nf;
+  Sample s0{Vec(nf + 1, 0.0), {}, 0};
+  Vec up(nf + 1, 0.0);
+  up[nf] = 1;
+  s0.t = p.tangent(s0.z, up);
+  s0.negative = p.negative;
+  return follow(p, s0, step, 150);
+}
+
 }  // namespace
 
 TEST_CASE("TheSwitchedArchPathIsTheAsymmetricBranchOfADenseIndependentContinuation") {
@@ -202,13 +214,7 @@ TEST_CASE("TheSwitchedArchPathIsTheAsymmetricBranchOfADenseIndependentContinuati
 
   // 1. The independent path: up to the fold, past it to the bifurcation.
   Dense_path p(m);
-  Sample s0{Vec(nf + 1, 0.0), {}, 0};
-  Vec up(nf + 1, 0.0);
-  up[nf] = 1;
-  s0.t = p.tangent(s0.z, up);
-  s0.negative = p.negative;
-  const double h = 0.05;
-  auto path = follow(p, s0, h, 150);
+  auto path = primary(p, h);
   std::size_t k = 1;
   while (k < path.size() && path[k].t[nf] > 0) ++k;
   REQUIRE(k < path.size());
@@ -283,12 +289,7 @@ TEST_CASE("WithBranchStayTheDeepArchPassesBothFoldsOnItsSymmetricPath") {
   // Both bifurcations of the symmetric path against the dense code's bisection on its inertia.
   const int nf = m.free();
   Dense_path p(m);
-  Sample s0{Vec(nf + 1, 0.0), {}, 0};
-  Vec up(nf + 1, 0.0);
-  up[nf] = 1;
-  s0.t = p.tangent(s0.z, up);
-  const double h = 0.05;
-  const auto path = follow(p, s0, h, 150);
+  auto path = primary(p, h);
   std::vector<double> dense;
   for (std::size_t k = 1; k < path.size(); ++k)
     if (path[k].negative != path[k - 1].negative && path[k].t[nf] * path[k - 1].t[nf] > 0) {
@@ -319,12 +320,7 @@ TEST_CASE("WhereTheSwitchedArchBranchMeetsTheSymmetricPathIsLocatedTo1e-6", "[!m
   const auto t = testing::trace_all(m, o);
   REQUIRE(t.summary.critical.size() >= 3);
   Dense_path p(m);
-  Sample s0{Vec(nf + 1, 0.0), {}, 0};
-  Vec up(nf + 1, 0.0);
-  up[nf] = 1;
-  s0.t = p.tangent(s0.z, up);
-  const double h = 0.05;
-  auto path = follow(p, s0, h, 150);
+  auto path = primary(p, h);
   std::size_t k = 1;
   while (k < path.size() && path[k].negative != 2) ++k;
   while (k < path.size() && path[k].negative == 2) ++k;
