@@ -5,6 +5,7 @@
 #include <catch2/catch.hpp>
 #include <algorithm>
 #include <cmath>
+#include <iomanip>
 #include <vector>
 import lagrain.scene;
 import lagrain.assembly;
@@ -219,12 +220,12 @@ TEST_CASE("TheSwitchedArchPathIsTheAsymmetricBranchOfADenseIndependentContinuati
   while (k < path.size() && path[k].t[nf] > 0) ++k;
   REQUIRE(k < path.size());
   const Sample fold = bisect(p, path[k - 1], h, [&](const Sample& s) { return s.t[nf] > 0; });
-  INFO("fold: lagrain " << crit[0].lambda << " dense " << lambda_of(fold, nf));
+  INFO(std::setprecision(12) << "fold: lagrain " << crit[0].lambda << " dense " << lambda_of(fold, nf));
   REQUIRE(std::abs(crit[0].lambda - lambda_of(fold, nf)) <= 1e-6 * lambda_of(fold, nf));
   while (k < path.size() && path[k].negative == 1) ++k;
   REQUIRE(path[k].negative == 2);
   const Sample bif = bisect(p, path[k - 1], h, [&](const Sample& s) { return s.negative == 1; });
-  INFO("bifurcation: lagrain " << crit[1].lambda << " dense " << lambda_of(bif, nf));
+  INFO(std::setprecision(12) << "bifurcation: lagrain " << crit[1].lambda << " dense " << lambda_of(bif, nf));
   REQUIRE(std::abs(crit[1].lambda - lambda_of(bif, nf)) <= 1e-6 * lambda_of(bif, nf));
 
   // 2. Its own switch: the null vector, the half lagrain took, the hyperplane through bif + h phi.
@@ -267,7 +268,17 @@ TEST_CASE("TheSwitchedArchPathIsTheAsymmetricBranchOfADenseIndependentContinuati
     REQUIRE(testing::asymmetry(m, s.u) > 1e-3);  // measurably asymmetric
   }
 
-  REQUIRE(testing::asymmetry(m, t.steps[to].u) < 1e-6);
+  // 4. Where the branch meets the symmetric path again: the symmetric path's second bifurcation
+  //    (inertia 2 -> 1), located in the dense code by bisection on its inertia.
+  while (k < path.size() && path[k].negative == 2) ++k;
+  REQUIRE(k < path.size());
+  REQUIRE(path[k].negative == 1);
+  const Sample meet = bisect(p, path[k - 1], h, [&](const Sample& s) { return s.negative == 2; });
+  INFO(std::setprecision(12) << "branches meet: lagrain " << crit[2].lambda << " dense " << lambda_of(meet, nf));
+  REQUIRE(std::abs(crit[2].lambda - lambda_of(meet, nf)) <= 1e-6 * lambda_of(meet, nf));
+  // The located point is on the arriving branch, whose asymmetry goes as the square root of the
+  // distance in lambda: 1e-7 in lambda leaves about 1e-5 of it.
+  REQUIRE(testing::asymmetry(m, t.steps[to].u) < 1e-4);
   // ... and the path goes on along the symmetric path to lambda_end: symmetric after it.
   REQUIRE(testing::asymmetry(m, t.steps.back().u) < 1e-6);
   REQUIRE(t.steps.back().negative_eigenvalues == 0);
@@ -302,30 +313,7 @@ TEST_CASE("WithBranchStayTheDeepArchPassesBothFoldsOnItsSymmetricPath") {
   REQUIRE(found.size() == 2);
   REQUIRE(dense.size() >= 2);
   for (int b = 0; b < 2; ++b) {
-    INFO("bifurcation " << b << ": lagrain " << found[b] << " dense " << dense[b]);
+    INFO(std::setprecision(12) << "bifurcation " << b << ": lagrain " << found[b] << " dense " << dense[b]);
     REQUIRE(std::abs(found[b] - dense[b]) <= 1e-6 * dense[b]);
   }
-}
-
-// Known to fail (issue 10, acceptance 2, not yet met): where the switched branch meets the
-// symmetric path again the point is located on dlambda/ds of the arriving branch, and trial points
-// near a branch point fall onto either branch: it comes out 3e-3 from the dense code's branch
-// point (bisection on the symmetric path's inertia), not within 1e-6.
-TEST_CASE("WhereTheSwitchedArchBranchMeetsTheSymmetricPathIsLocatedTo1e-6", "[!mayfail]") {
-  const auto m = assembly::build_model(deep_arch());
-  const int nf = m.free();
-  scene::PathOptions o;
-  o.step = 0.01;
-  o.lambda_end = 0.3;
-  const auto t = testing::trace_all(m, o);
-  REQUIRE(t.summary.critical.size() >= 3);
-  Dense_path p(m);
-  auto path = primary(p, h);
-  std::size_t k = 1;
-  while (k < path.size() && path[k].negative != 2) ++k;
-  while (k < path.size() && path[k].negative == 2) ++k;
-  REQUIRE(k < path.size());
-  const Sample meet = bisect(p, path[k - 1], h, [&](const Sample& s) { return s.negative == 2; });
-  INFO("branches meet: lagrain " << t.summary.critical[2].lambda << " dense " << lambda_of(meet, nf));
-  REQUIRE(std::abs(t.summary.critical[2].lambda - lambda_of(meet, nf)) <= 1e-6 * lambda_of(meet, nf));
 }

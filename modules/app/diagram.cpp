@@ -29,8 +29,9 @@ namespace lagrain::app {
 namespace {
 
 // Two bifurcation points are one when their states agree to this, relative to the state's size
-// (a point where a switched branch meets another is located only to about 3e-3, see README).
-constexpr double same_point = 1e-2;
+// (where a branch meets another, the located point's own departure goes as the square root of
+// the location's 1e-7 in lambda).
+constexpr double same_point = 1e-4;
 // A branch that reaches a known point along a direction within acos(0.5) of one a traced branch
 // left it by (or the opposite of one it arrived by) is not traced again.
 constexpr double same_direction = 0.5;

@@ -14,7 +14,9 @@ namespace lagrain::continuation {
 
 // A fold between s0 (sigma = 0) and s1 (sigma = ds): Illinois on dlambda/ds, until
 // |lambda - lambda_fold| <= max|dlambda/ds| * bracket <= locate_tolerance |lambda|.
-Solved Tracer::locate_limit(const Solved& s0, const Tangent& t0, double ds, Solved s1) {
+// With `on_branch`, a trial point whose tangent turned as far as max_turn from t0 is refused (it
+// converged onto the other branch through a branch point).
+Solved Tracer::locate_limit(const Solved& s0, const Tangent& t0, double ds, Solved s1, bool on_branch) {
   Solved best = s1, before, fold;
   bool a_interior = false, singular = false;
   const int after_sign = sign(s1.t.lambda);
@@ -25,7 +27,7 @@ Solved Tracer::locate_limit(const Solved& s0, const Tangent& t0, double ds, Solv
   };
   search.trial = [&](double c, double& fc) {
     Solved sc;
-    if (!advance(s0, t0, c, false, sc)) return Side::failed;
+    if (!advance(s0, t0, c, false, sc) || (on_branch && mdot(sc.t, t0) < max_turn * s0_)) return Side::failed;
     if (sc.singular) {  // the fold itself, to working precision; a singular factor miscounts the
       sc.negative = s0.negative;  // other eigenvalues' signs, which are those of the side it came from
       fold = std::move(sc);

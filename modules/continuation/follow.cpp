@@ -37,7 +37,7 @@ Summary Tracer::run() {
   s0.t = tangent_;
   s0.negative = negative_;
   if (!record(s0, Event::none, 0)) return finish(Termination::stopped, "stopped after step 0");
-  Loop loop{o_.step, s0.t, s0.negative, sign(s0.t.lambda), 0, {}};
+  Loop loop{o_.step, s0.t, s0.negative, sign(s0.t.lambda), 0, {}, {}};
   return follow(std::move(s0), loop);
 }
 
@@ -76,7 +76,7 @@ Summary Tracer::start(const PathState& c) {
   s0.history = {s0.residual};
   summary_.final_lambda = c.lambda;
   if (c.step == 0 && !record(s0, Event::none, 0)) return stopped(s0);
-  Loop loop{c.ds, s0.t, c.neg_ref, c.lambda_sign, c.refinements, {c.known, c.known_lambda}};
+  Loop loop{c.ds, s0.t, c.neg_ref, c.lambda_sign, c.refinements, {c.known, c.known_lambda}, {c.origin, c.origin_lambda}};
   return follow(std::move(s0), loop);
 }
 
@@ -92,6 +92,7 @@ PathState Tracer::state(const Solved& s0, const Loop& l) const {
   c.steps = summary_.steps, c.iterations = summary_.iterations, c.cutbacks = summary_.cutbacks;
   c.pinned = summary_.pinned, c.critical = summary_.critical, c.broken = summary_.broken;
   c.known_lambda = l.known.lambda, c.known = l.known.u;
+  c.origin_lambda = l.origin.lambda, c.origin = l.origin.u;
   return c;
 }
 
@@ -240,12 +241,12 @@ std::optional<Summary> Tracer::on_bifurcation(Solved& s0, Solved s1, Loop& loop)
 }
 
 // A branch point where dlambda/ds turns and the inertia does not: located as a fold is (on
-// dlambda/ds); with branch = "switch" the path takes the other branch through it, the half that
-// goes on the way the path came (its tangent . the arriving one > 0); otherwise it goes on
-// through it along the branch it came on.
+// dlambda/ds, with trial points that fell onto the other branch refused); with branch = "switch"
+// the path takes the other branch through it, the half leading away from where the arriving
+// branch began; otherwise it goes on through it along the branch it came on.
 std::optional<Summary> Tracer::on_turning_branch_point(Solved& s0, Solved s1, Loop& loop) {
   const int negative = s1.negative, lambda_sign = sign(s1.t.lambda);
-  Solved sc = locate_limit(s0, loop.t0, loop.ds, std::move(s1));
+  Solved sc = locate_limit(s0, loop.t0, loop.ds, std::move(s1), true);
   evaluate(sc.x);  // its factorisation, for the mode
   factorize();
   sc.mu = nearest_eigenvalue(mode_);
@@ -256,7 +257,12 @@ std::optional<Summary> Tracer::on_turning_branch_point(Solved& s0, Solved s1, Lo
   if (!record(sc, Event::bifurcation, arc(s0, sc), what, {}, loop.neg_ref, negative)) return stopped(sc);
   Loop seed = loop;
   seed.t0 = switch_tangent(sc, sc.t);
-  if (mdot(seed.t0, loop.t0) < 0) flip(seed.t0);  // the half that goes on the way the path came
+  // The half that leads away from where the arriving branch began (the tangent it arrived with is
+  // orthogonal to the other branch there and cannot tell).
+  Tangent away{std::vector<double>(m_.free()), sc.x.lambda - loop.origin.lambda};
+  for (int f = 0; f < m_.free(); ++f)
+    away.u[f] = sc.x.u[m_.free_dofs[f]] - (loop.origin.u.empty() ? 0.0 : loop.origin.u[m_.free_dofs[f]]);
+  if (mdot(seed.t0, away) < 0) flip(seed.t0);
   seed.known = sc.t;
   summary_.branch_points.push_back(branch_point(sc, seed, negative));
   if (switching) {
@@ -275,6 +281,7 @@ std::optional<Summary> Tracer::on_switch(Solved& s0, Loop& loop) {
   Solved s1;
   if (leave(s0, loop, s1)) {
     loop.known = {};
+    loop.origin = s0.x;  // the new branch begins at the bifurcation point
     return on_regular(s0, std::move(s1), loop);  // the references of the new branch, from its first state
   }
   if (summary_.critical.empty())  // a branch point of the diagram: there is nothing to stay on

@@ -103,6 +103,7 @@ template <class IO> void fields(IO& io, PathState& c) {
   io.records(c.critical, "critical", critical_size, critical_point<IO>);
   io.records(c.broken, "broken", break_size, failed_pair<IO>);
   io.field(c.known_lambda, "known_lambda"), io.field(c.known, "known");
+  io.field(c.origin_lambda, "origin_lambda"), io.field(c.origin, "origin");
 }
 
 }  // namespace
@@ -137,6 +138,7 @@ PathState deserialize(std::string_view bytes) {
     bad(fmt::format("tangent of {} components for {} free unknowns", c.tangent.size(), free));
   if (!c.mode.empty() && c.mode.size() != free) bad(fmt::format("mode of {} components", c.mode.size()));
   if (!c.known.empty() && c.known.size() != free) bad(fmt::format("known tangent of {} components", c.known.size()));
+  if (!c.origin.empty() && c.origin.size() != c.u.size()) bad(fmt::format("origin of {} unknowns", c.origin.size()));
   for (const auto& p : c.critical)
     if (p.type != Event::limit && p.type != Event::bifurcation) bad("a critical point of unknown type");
   for (const auto& b : c.broken)

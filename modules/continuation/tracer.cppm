@@ -117,6 +117,7 @@ struct Loop {
   int neg_ref = 0, lambda_sign = 1;
   int refinements = 0;   // halvings of this step to separate crossings
   Tangent known;         // u non-empty: the next step switches branch; the known branch's tangent
+  Point origin;          // where the branch being followed began (u empty: the reference state)
 };
 
 // What a step crossed (follow.cpp).
@@ -161,7 +162,7 @@ class Tracer {
   double arc(const Solved& a, const Solved& b) const;
 
   // critical.cpp: folds and bifurcations, and leaving a branch at one.
-  Solved locate_limit(const Solved& s0, const Tangent& t0, double ds, Solved s1);
+  Solved locate_limit(const Solved& s0, const Tangent& t0, double ds, Solved s1, bool on_branch = false);
   Solved locate_bifurcation(const Solved& s0, const Tangent& t0, double ds, Solved s1, Solved* beyond = nullptr);
   Tangent known_tangent(const Solved& sc, const Tangent& t0) const;
   Tangent switch_tangent(const Solved& sc, const Tangent& known) const;

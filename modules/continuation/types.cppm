@@ -80,6 +80,10 @@ struct PathState {
   // branch's tangent there (the switch's hyperplane is parallel to it; the step must leave it).
   double known_lambda = 0;
   std::vector<double> known;
+  // Where the branch being followed began (all unknowns; empty: the reference state): a branch
+  // that meets another goes on along it away from here.
+  double origin_lambda = 0;
+  std::vector<double> origin;
 };
 using Checkpoint = PathState;  // the checkpoint is the path state
 
