@@ -72,6 +72,44 @@ std::vector<Written> branch(const fs::path& dir) {
   return out;
 }
 
+// Every written state of every branch: an equilibrium, with the inertia it was written with (a
+// dense eigen-solve; eigenvalues within round-off of zero may count either way).
+void require_true_states(const assembly::Model& m, const fs::path& out, const std::vector<std::vector<std::string>>& table) {
+  for (const auto& r : table)
+    for (const auto& w : branch(out / r[8])) {
+      std::vector<double> u(m.dofs());
+      for (std::size_t g = 0; g < m.grains.size(); ++g)
+        u[3 * g] = w.state.x[g] - m.grains[g].x, u[3 * g + 1] = w.state.y[g] - m.grains[g].y, u[3 * g + 2] = w.state.rotation[g];
+      INFO("branch " << r[0] << " lambda " << w.lambda);
+      REQUIRE(testing::check_state(m, u, w.lambda).relative_residual <= 1e-9);  // 17 digits read back
+      assembly::Assembler as(m);
+      assembly::Evaluation ev;
+      as.evaluate(u, w.lambda, true, ev);
+      const auto eig = linalg::dense_eigenvalues(as.matrix());
+      const double zero = 1e-12 * std::max(std::abs(eig.front()), std::abs(eig.back()));
+      REQUIRE(w.negative >= std::count_if(eig.begin(), eig.end(), [&](double e) { return e < -zero; }));
+      REQUIRE(w.negative <= std::count_if(eig.begin(), eig.end(), [&](double e) { return e < zero; }));
+    }
+}
+
+// The largest departure of branch b's states from the mirror images (about x = 0) of branch a's,
+// step by step; their lambdas must agree.
+double mirror_departure(const std::vector<Written>& a, const std::vector<Written>& b, bool reversed_ids) {
+  REQUIRE(a.size() == b.size());
+  double worst = 0;
+  for (std::size_t k = 0; k < a.size(); ++k) {
+    REQUIRE(std::abs(a[k].lambda - b[k].lambda) <= 1e-6 * std::max(a[k].lambda, 1e-12));
+    REQUIRE(a[k].negative == b[k].negative);
+    const std::size_t n = a[k].state.x.size();
+    for (std::size_t g = 0; g < n; ++g) {
+      const std::size_t h = reversed_ids ? n - 1 - g : g;
+      worst = std::max({worst, std::abs(a[k].state.x[g] + b[k].state.x[h]), std::abs(a[k].state.y[g] - b[k].state.y[h]),
+                        std::abs(a[k].state.rotation[g] + b[k].state.rotation[h])});
+    }
+  }
+  return worst;
+}
+
 }  // namespace
 
 TEST_CASE("TheEulerColumnsDiagramHasBothBuckledHalvesAsMirrorImages") {
@@ -94,33 +132,34 @@ TEST_CASE("TheEulerColumnsDiagramHasBothBuckledHalvesAsMirrorImages") {
   REQUIRE(plus.size() == minus.size());
   const std::size_t top = m.grains.size() - 1;
   REQUIRE(std::abs(plus.back().state.x[top]) > 1.0);  // buckled
-  double worst = 0;
-  for (std::size_t k = 0; k < plus.size(); ++k) {
-    REQUIRE(std::abs(plus[k].lambda - minus[k].lambda) <= 1e-6 * std::max(plus[k].lambda, 1e-12));
-    REQUIRE(plus[k].negative == minus[k].negative);
-    for (std::size_t g = 0; g < m.grains.size(); ++g) {
-      worst = std::max({worst, std::abs(plus[k].state.x[g] + minus[k].state.x[g]),
-                        std::abs(plus[k].state.y[g] - minus[k].state.y[g]),
-                        std::abs(plus[k].state.rotation[g] + minus[k].state.rotation[g])});
-    }
-  }
+  const double worst = mirror_departure(plus, minus, false);
   INFO("largest departure from the mirror image " << worst << ", final sway " << plus.back().state.x[top]);
   REQUIRE(worst <= 1e-6 * std::abs(plus.back().state.x[top]));
 
-  // Every written state of every branch: an equilibrium, with the inertia it was written with.
-  for (const auto& r : table)
-    for (const auto& w : branch(out / r[8])) {
-      std::vector<double> u(m.dofs());
-      for (std::size_t g = 0; g < m.grains.size(); ++g)
-        u[3 * g] = w.state.x[g] - m.grains[g].x, u[3 * g + 1] = w.state.y[g] - m.grains[g].y, u[3 * g + 2] = w.state.rotation[g];
-      INFO("branch " << r[0] << " lambda " << w.lambda);
-      REQUIRE(testing::check_state(m, u, w.lambda).relative_residual <= 1e-9);  // 17 digits read back
-      assembly::Assembler as(m);
-      assembly::Evaluation ev;
-      as.evaluate(u, w.lambda, true, ev);
-      const auto eig = linalg::dense_eigenvalues(as.matrix());
-      const double zero = 1e-12 * std::max(std::abs(eig.front()), std::abs(eig.back()));
-      REQUIRE(w.negative >= std::count_if(eig.begin(), eig.end(), [&](double e) { return e < -zero; }));
-      REQUIRE(w.negative <= std::count_if(eig.begin(), eig.end(), [&](double e) { return e < zero; }));
-    }
+  require_true_states(m, out, table);
+}
+
+TEST_CASE("TheDeepArchsDiagramHasBothAsymmetricHalvesRejoiningItsSymmetricPath") {
+  testing::TempDir dir;
+  const fs::path scene = fs::path(LAGRAIN_SOURCE_DIR) / "gallery" / "arch-deep.toml";
+  const auto out = dir.path / "diagram";
+  REQUIRE(app::diagram(scene.string(), out.string(), {.frames = false, .quiet = true}) == 0);
+  const auto table = rows(out / "diagram.csv");
+  REQUIRE(table.size() == 3);
+  REQUIRE(table[0][7] == "reached lambda_end");
+  for (int b : {1, 2}) {
+    REQUIRE(table[b][1] == "0");
+    REQUIRE(table[b][7].starts_with("rejoined branch 0"));  // at the symmetric path's second bifurcation
+  }
+  const auto m = assembly::build_model(scene::load_scene(scene));
+  const auto plus = branch(out / table[1][8]), minus = branch(out / table[2][8]);
+  const double worst = mirror_departure(plus, minus, true);  // grain k mirrors grain 20 - k
+  INFO("largest departure from the mirror image " << worst);
+  REQUIRE(worst <= 1e-6);
+  double asymmetric = 0;
+  for (const auto& w : plus)
+    for (std::size_t g = 0; g < w.state.y.size(); ++g)
+      asymmetric = std::max(asymmetric, std::abs(w.state.y[g] - w.state.y[w.state.y.size() - 1 - g]));
+  REQUIRE(asymmetric > 0.1);  // the halves are not the symmetric path
+  require_true_states(m, out, table);
 }

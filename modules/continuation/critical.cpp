@@ -1,6 +1,6 @@
-// Critical points: a fold (dlambda/ds changes sign) and a bifurcation (the inertia of K_ff changes
-// with dlambda/ds keeping its sign) are located between two converged steps by the one root
-// finder; at a simple bifurcation the path may leave the known branch (AUTO-07p style switching).
+// Critical points: what a step crossed (the sign of the bordered determinant and the inertia),
+// and the location of a fold (dlambda/ds changes sign) or a bifurcation (the inertia of K_ff
+// changes) between two converged steps by the one root finder.
 module;
 #include <algorithm>
 #include <cmath>
@@ -99,66 +99,19 @@ Solved Tracer::locate_bifurcation(const Solved& s0, const Tangent& t0, double ds
   return a_interior ? sa : sb;
 }
 
-// At a bifurcation point the bordered matrix is singular (its null space is two-dimensional:
-// the known branch's tangent and the new one), so the tangent computed there is an arbitrary
-// mixture of the two. Both branches' directions lie in span{t, (phi, 0)} for the mode phi of the
-// eigenvalue nearest zero: the known branch's is the member of that plane nearest the tangent t0
-// the step came along, the new branch's the member M-orthogonal to it.
-Tangent Tracer::known_tangent(const Solved& sc, const Tangent& t0) const {
-  const auto [e1, e2] = null_plane(sc);
-  const double k1 = mdot(t0, e1) / s0_, k2 = mdot(t0, e2) / s0_;
-  return normalised(combine(e1, k1, e2, k2));
-}
 
-// The new branch at a simple bifurcation: the direction of the null plane M-orthogonal to the
-// known tangent. Its sign makes the largest component positive (a choice, documented); the other
-// half of the branch is its opposite.
-Tangent Tracer::switch_tangent(const Solved& sc, const Tangent& known) const {
-  const auto [e1, e2] = null_plane(sc);
-  const double k1 = mdot(known, e1) / s0_, k2 = mdot(known, e2) / s0_;
-  Tangent n = normalised(combine(e1, -k2, e2, k1));
-  std::size_t big = 0;
-  for (std::size_t f = 0; f < n.u.size(); ++f)
-    if (std::abs(n.u[f]) > std::abs(n.u[big])) big = f;
-  if (n.u[big] < 0) flip(n);
-  return n;
-}
-
-// a x + b y, component by component.
-Tangent Tracer::combine(const Tangent& x, double a, const Tangent& y, double b) {
-  Tangent r{std::vector<double>(x.u.size()), a * x.lambda + b * y.lambda};
-  for (std::size_t f = 0; f < r.u.size(); ++f) r.u[f] = a * x.u[f] + b * y.u[f];
-  return r;
-}
-
-// span{(phi, 0), t} at sc, M-orthonormalised (Gram-Schmidt from phi, which is exact).
-std::pair<Tangent, Tangent> Tracer::null_plane(const Solved& sc) const {
-  const Tangent e1 = normalised({sc.mode, 0.0});
-  const Tangent e2 = normalised(combine(sc.t, 1.0, e1, -mdot(sc.t, e1) / s0_));
-  return {e1, e2};
-}
-
-// Whether s, the first state of a new branch from the bifurcation point b, has left the known
-// branch: its distance from the known tangent line through b exceeds its distance along it (on
-// the known branch the first is of second order in the second).
-bool Tracer::left_branch(const Solved& b, const Tangent& known, const Solved& s) const {
-  Tangent d{std::vector<double>(m_.free()), s.x.lambda - b.x.lambda};
-  for (int f = 0; f < m_.free(); ++f) d.u[f] = s.x.u[m_.free_dofs[f]] - b.x.u[m_.free_dofs[f]];
-  const double along = mdot(d, known) / mdot(known, known);
-  const double off2 = mdot(d, d) / s0_ - along * along * mdot(known, known) / s0_;
-  return std::sqrt(std::max(off2, 0.0)) > std::abs(along) * std::sqrt(mdot(known, known) / s0_);
-}
-
-// The first step of a new branch from the bifurcation point b: predictor b + ds n, corrector in the
-// hyperplane at distance ds from b along n, parallel to the known tangent (n is M-orthogonal to
-// it), so the known branch can meet it only far away. Halved until the state has left the known
-// branch; false if it never did.
-bool Tracer::leave(const Solved& b, Loop& loop, Solved& out) {
-  for (int attempt = 0; attempt <= switch_tries; ++attempt, loop.ds *= 0.5) {
-    if (!advance(b, loop.t0, loop.ds, true, out) || out.singular) continue;
-    if (left_branch(b, loop.known, out)) return true;
-  }
-  return false;
+// What the step from the loop's references to s1 crossed. The sign of the bordered Jacobian's
+// determinant is (-1)^(negative eigenvalues) sign(dlambda/ds): at a fold both factors change, at a
+// branch point one. A branch point where dlambda/ds turns (the inertia unchanged) is where a
+// switched branch meets another: an asymmetric branch of a symmetric arch rejoining its symmetric
+// path, whose two halves meet there.
+Crossing Tracer::crossing(const Solved& s1, const Loop& loop) const {
+  const bool turned = riks_ && sign(s1.t.lambda) != loop.lambda_sign;
+  const int crossed = std::abs(s1.negative - loop.neg_ref);
+  if (turned && crossed == 1) return Crossing::fold;
+  if (turned && crossed == 0) return Crossing::turning_branch_point;
+  if (turned && loop.refinements >= max_refinements) return crossed % 2 ? Crossing::fold : Crossing::branch_point;
+  return turned || crossed > 0 ? Crossing::branch_point : Crossing::none;
 }
 
 }  // namespace lagrain::continuation

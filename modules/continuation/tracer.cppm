@@ -1,8 +1,9 @@
 // lagrain.continuation:tracer — the path follower's state and the declarations of its parts, each
 // defined in a file of its own: engine.cpp (evaluation, factorisation, the metric), tangent.cpp
-// (the bordered tangent), stepper.cpp (Riks and load control steps), critical.cpp (folds,
-// bifurcations, branch switching), failure.cpp (interactions that fail), follow.cpp (the path loop
-// and the path state), root.cpp (the one bracketing root finder). Not exported.
+// (the bordered tangent), stepper.cpp (Riks and load control steps), critical.cpp (detection and
+// location of folds and bifurcations), branching.cpp (switching and where branches meet),
+// failure.cpp (interactions that fail), follow.cpp (the path loop and the path state), root.cpp
+// (the one bracketing root finder). Not exported.
 module;
 #include <chrono>
 #include <cmath>
@@ -161,7 +162,7 @@ class Tracer {
   bool same_branch(const Solved& a, const Solved& b) const;
   double arc(const Solved& a, const Solved& b) const;
 
-  // critical.cpp: folds and bifurcations, and leaving a branch at one.
+  // critical.cpp and branching.cpp: folds and bifurcations, and leaving a branch at one.
   Solved locate_limit(const Solved& s0, const Tangent& t0, double ds, Solved s1, bool on_branch = false);
   Solved locate_bifurcation(const Solved& s0, const Tangent& t0, double ds, Solved s1, Solved* beyond = nullptr);
   Tangent known_tangent(const Solved& sc, const Tangent& t0) const;
