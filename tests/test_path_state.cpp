@@ -1,12 +1,17 @@
-// The path state is the checkpoint: its serialisation reads back exactly, and every damaged or
-// inconsistent byte string is refused with a message instead of being read past its end.
+// The path state is the checkpoint: its serialisation reads back exactly, every damaged or
+// inconsistent byte string is refused with a message instead of being read past its end, and a
+// path resumed from it (here: with a branch switch pending) goes on exactly as it would have.
 #include <catch2/catch.hpp>
+#include <cmath>
 #include <cstdint>
 #include <cstring>
 #include <stdexcept>
 #include <string>
 #include <vector>
+import lagrain.scene;
+import lagrain.assembly;
 import lagrain.continuation;
+import lagrain.testing;
 
 using namespace lagrain;
 
@@ -83,4 +88,41 @@ TEST_CASE("AnInconsistentPathStateIsRefused") {
   c = sample();
   c.broken[0].pair = 9;
   REQUIRE_THROWS_WITH(continuation::deserialize(continuation::serialize(c)), Catch::Contains("failed pair 9"));
+}
+
+TEST_CASE("APathResumedFromTheCheckpointOfAPendingSwitchWritesTheSameSteps") {
+  auto sc = testing::arch(21, 0.5 / std::sin(0.025));
+  scene::Load load;
+  load.select.kind = scene::SelectKind::ids;
+  load.select.ids = {10};
+  load.fy = -1.0;
+  sc.loads.push_back(load);
+  const auto m = assembly::build_model(sc);
+  scene::PathOptions o;
+  o.step = 0.01;
+  o.max_step = 1;
+  o.lambda_end = 0.3;
+  std::vector<continuation::Step> whole;
+  std::vector<std::string> saved;
+  continuation::trace(m, o, [&](const continuation::Step& s) { whole.push_back(s); return true; },
+                      [&](const continuation::PathState& c) { saved.push_back(continuation::serialize(c)); });
+  std::size_t at = 0;
+  while (at < saved.size() && continuation::deserialize(saved[at]).known.empty()) ++at;
+  REQUIRE(at < saved.size());  // the checkpoint before the switch's first step
+  const auto state = continuation::deserialize(saved[at]);
+  std::vector<continuation::Step> rest;
+  const auto summary = continuation::trace(m, o, [&](const continuation::Step& s) { rest.push_back(s); return true; },
+                                           {}, &state);
+  REQUIRE(summary.ok());
+  REQUIRE(!rest.empty());
+  REQUIRE(rest.front().step == state.step);
+  for (const auto& s : rest) {
+    const auto& w = whole.at(s.step);
+    REQUIRE(s.lambda == w.lambda);
+    REQUIRE(s.u == w.u);
+    REQUIRE(s.event == w.event);
+  }
+  REQUIRE(rest.back().step == whole.back().step);
+  REQUIRE(summary.critical.size() == 4);
+  REQUIRE(summary.critical[1].branch == "switched");
 }
