@@ -32,12 +32,13 @@ bool Tracer::bordered_solve(linalg::SparseSolver& solver, const std::vector<doub
   solver.solve(rhs, v);  // v = -K^-1 dr/dlambda: the tangent's direction off folds
   const double den = wdot(c, v) + d;
   if (!std::isfinite(den) || den == 0) return false;
-  z.assign(nf, 0.0);
-  zl = 0;
+  z = v;  // block elimination: z = v / den, zl = 1 / den
+  for (double& x : z) x /= den;
+  zl = 1 / den;
   const bool exact = &solver == solver_.get();
   const int sweeps = exact ? tangent_refinements : fallback_refinements;
   bool converged = false;
-  for (int sweep = 0; sweep <= sweeps; ++sweep) {
+  for (int sweep = 0;; ++sweep) {
     K.multiply(z.data(), Kz.data());
     double size = 0, miss = 0;
     for (int f = 0; f < nf; ++f) {
@@ -46,10 +47,11 @@ bool Tracer::bordered_solve(linalg::SparseSolver& solver, const std::vector<doub
       miss = std::max(miss, std::abs(rhs[f]));
     }
     const double re = 1 - (wdot(c, z) + d * zl);
-    if (sweep > 0 && miss <= bordered_residual * size && std::abs(re) <= bordered_residual) {
+    if (miss <= bordered_residual * size && std::abs(re) <= bordered_residual) {
       converged = true;
       break;
     }
+    if (sweep == sweeps) break;
     solver.solve(rhs, y);  // the correction by the same block elimination
     const double dzl = (re - wdot(c, y)) / den;
     for (int f = 0; f < nf; ++f) z[f] += y[f] + dzl * v[f];
