@@ -163,3 +163,16 @@ TEST_CASE("TheDeepArchsDiagramHasBothAsymmetricHalvesRejoiningItsSymmetricPath")
   REQUIRE(asymmetric > 0.1);  // the halves are not the symmetric path
   require_true_states(m, out, table);
 }
+
+TEST_CASE("DiagramRefusesBadInputWithExitStatus2AndWritesNothing") {
+  testing::TempDir dir;
+  const auto scene = dir.write("column.toml", kColumn);
+  const auto out = dir.path / "never";
+  REQUIRE(app::diagram(scene.string(), out.string(), {.frames = false, .max_branches = 0, .quiet = true}) == 2);
+  REQUIRE(app::diagram((dir.path / "missing.toml").string(), out.string(), {.quiet = true}) == 2);
+  std::string newton = kColumn;
+  newton.replace(newton.find("[path]\n"), 7, "[path]\nmethod = \"newton\"\n");
+  const auto load_control = dir.write("newton.toml", newton);
+  REQUIRE(app::diagram(load_control.string(), out.string(), {.quiet = true}) == 2);
+  REQUIRE(!fs::exists(out));
+}
