@@ -12,6 +12,7 @@ module;
 module lagrain.continuation;
 import :tracer;
 import lagrain.scene;
+import lagrain.linalg;
 
 namespace lagrain::continuation {
 
@@ -120,9 +121,8 @@ std::optional<Summary> Tracer::on_bifurcation(Solved& s0, Solved s1, Loop& loop)
 std::optional<Summary> Tracer::on_turning_branch_point(Solved& s0, Solved s1, Loop& loop) {
   const int negative = s1.negative, lambda_sign = sign(s1.t.lambda);
   Solved sc = locate_limit(s0, loop.t0, loop.ds, std::move(s1), true);
-  evaluate(sc.x);  // its factorisation, for the mode
-  factorize();
-  sc.mu = nearest_eigenvalue(mode_);
+  evaluate(sc.x);  // its factorisation, for the mode (a singular one keeps the last mode)
+  if (factorize() != linalg::FactorStatus::singular) sc.mu = nearest_eigenvalue(mode_);
   sc.mode = mode_;
   sc.t = known_tangent(sc, loop.t0);
   const bool switching = o_.branch == scene::Branch::switch_branch;
