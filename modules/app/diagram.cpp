@@ -18,6 +18,7 @@ module;
 module lagrain.app;
 import lagrain.scene;
 import lagrain.assembly;
+import lagrain.linalg;
 import lagrain.continuation;
 import lagrain.output;
 import lagrain.render;
@@ -186,6 +187,7 @@ int diagram(const std::string& scene_file, const std::string& out_dir, const Dia
     error_line(fmt::format("{}: diagram needs [path] method = \"riks\" (only arc length follows branches)", scene_file));
     return 2;
   }
+  linalg::use_threads(sc.path.threads);  // as `run` does without --threads
   const bool frames = sc.render.frames && options.frames;
   const bool tty = !options.quiet && isatty(STDERR_FILENO);
   scene::PathOptions path = sc.path;
