@@ -232,8 +232,8 @@ int diagram(const std::string& scene_file, const std::string& out_dir, const Dia
       traced.push_back(std::move(t));
     }
     output::write_atomic(fs::path(out_dir) / "diagram.csv", csv);
-    render::Renderer renderer(sc.render.width, sc.render.height);
-    render::write_png(fs::path(out_dir) / "diagram.png", renderer.chart(diagram_chart(sc, model, traced)));
+    render::write_chart(fs::path(out_dir) / "diagram", diagram_chart(sc, model, traced), sc.render.width,
+                        sc.render.height);  // diagram.png, .svg and .pdf
     if (!options.quiet)
       std::printf("diagram: %zu branches in %s (diagram.csv, diagram.png)\n", traced.size(), out_dir.c_str());
     return failed ? 1 : 0;

@@ -12,7 +12,6 @@ module;
 #include <fmt/format.h>
 module lagrain.app;
 import lagrain.scene;
-import lagrain.energies;
 import lagrain.assembly;
 import lagrain.continuation;
 import lagrain.output;
@@ -43,17 +42,12 @@ std::vector<double> grain_values(const assembly::Model& m, const std::vector<dou
     for (std::size_t k = 0; k < n; ++k) v[k] = u[3 * k + 2];
     return v;
   }
-  for (std::size_t p = 0; p < m.pairs.size(); ++p) {
-    if (broken[p]) continue;
-    const auto& pr = m.pairs[p];
-    const auto e = energies::energy(m.geometry[p], m.constants[p], assembly::pair_state(m, p, u));
-    const double part = field == scene::ColorField::stretch ? e.stretch
-                        : field == scene::ColorField::bend  ? e.bend
-                        : field == scene::ColorField::slide ? e.slide
-                                                            : e.total();
-    v[pr.i] += 0.5 * part;
-    v[pr.j] += 0.5 * part;
-  }
+  const output::GrainEnergies e = output::grain_energies(m, u, broken);
+  for (std::size_t k = 0; k < n; ++k)
+    v[k] = field == scene::ColorField::stretch ? e.stretch[k]
+           : field == scene::ColorField::bend  ? e.bend[k]
+           : field == scene::ColorField::slide ? e.slide[k]
+                                               : e.stretch[k] + e.bend[k] + e.slide[k];
   return v;
 }
 
@@ -93,6 +87,8 @@ render::Chart path_chart(const scene::Scene& sc, const assembly::Model& m, const
   for (auto* series : {&stable, &unstable, &limits, &bifs})  // a legend names only what is drawn
     if (std::any_of(series->x.begin(), series->x.end(), [](double v) { return std::isfinite(v); }))
       c.series.push_back(*series);
+  // Euler's column bifurcates at lambda = 5e-8 of 1: its lambda axis goes logarithmic by itself.
+  c.auto_log_x = moves;
   return c;
 }
 
@@ -118,10 +114,10 @@ render::Chart energy_chart(const std::vector<Snapshot>& steps) {
 
 void draw_run(const fs::path& dir, const scene::Scene& sc, const assembly::Model& m, const std::vector<Snapshot>& steps,
               bool frames, bool progress) {
-  render::Renderer renderer(sc.render.width, sc.render.height);
-  render::write_png(dir / "path.png", renderer.chart(path_chart(sc, m, steps)));
-  render::write_png(dir / "energy.png", renderer.chart(energy_chart(steps)));
+  render::write_chart(dir / "path", path_chart(sc, m, steps), sc.render.width, sc.render.height);
+  render::write_chart(dir / "energy", energy_chart(steps), sc.render.width, sc.render.height);
   if (!frames || steps.empty()) return;
+  render::Renderer renderer(sc.render.width, sc.render.height);
 
   // 1. One camera and one colour scale for the whole run.
   render::View view;
