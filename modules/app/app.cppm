@@ -133,8 +133,9 @@ struct InvalidInput : std::runtime_error {
 
 // "lagrain: WHAT" on stderr: the one line of a failure.
 void error_line(const std::string& what);
+// Reads the scene and builds its model; on any failure prints its one line and returns false (exit 2).
+bool load(const std::string& scene_file, scene::Scene& sc, assembly::Model& model);
 
-double median(std::vector<double> v);  // the upper median; 0 when empty
 // The benchmark membrane: side x side square packing, bottom clamped, top moved sideways by side / 10.
 scene::Scene sheared(int side);
 // `lagrain bench --load` (load.cpp): one static state, quiet and beside two busy loops, interleaved.

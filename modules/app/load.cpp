@@ -14,6 +14,7 @@ module;
 #include <utility>
 #include <vector>
 module lagrain.app;
+import lagrain.io;
 import lagrain.scene;
 import lagrain.assembly;
 import lagrain.continuation;
@@ -75,7 +76,7 @@ std::pair<double, double> quiet_and_loaded(int repeats, const auto& work) {
     const BusyLoops busy(2);
     loaded.push_back(work());
   }
-  return {median(quiet), median(loaded)};
+  return {io::median(quiet), io::median(loaded)};
 }
 
 }  // namespace

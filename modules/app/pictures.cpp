@@ -114,6 +114,7 @@ render::Chart energy_chart(const std::vector<Snapshot>& steps) {
 
 void draw_run(const fs::path& dir, const scene::Scene& sc, const assembly::Model& m, const std::vector<Snapshot>& steps,
               bool frames, bool progress) {
+  sc.render.validate();  // a scene built in code has not been through the reader
   render::write_chart(dir / "path", path_chart(sc, m, steps), sc.render.width, sc.render.height);
   render::write_chart(dir / "energy", energy_chart(steps), sc.render.width, sc.render.height);
   if (!frames || steps.empty()) return;

@@ -16,6 +16,7 @@ module;
 #include <vector>
 #include <fmt/format.h>
 module lagrain.app;
+import lagrain.io;
 import lagrain.scene;
 import lagrain.assembly;
 import lagrain.continuation;
@@ -107,13 +108,7 @@ double seconds_at(const std::vector<Point>& pts, double target) {
 int work_precision(const std::string& scene_file, const std::string& out_dir) {
   scene::Scene sc;
   assembly::Model model;
-  try {
-    sc = scene::load_scene(scene_file);
-    model = assembly::build_model(sc);
-  } catch (const scene::SceneError& e) {
-    error_line(e.what());
-    return 2;
-  }
+  if (!load(scene_file, sc, model)) return 2;
   // One thread: at this size threads only add barriers, which stall whenever other work shares the
   // cores and would time the machine's load rather than the methods.
   linalg::use_threads(1);
@@ -183,8 +178,7 @@ int work_precision(const std::string& scene_file, const std::string& out_dir) {
         const Path p = trace_path(model, options, times[0]);
         if (times[0] < 1)  // short runs are noisy: the median of three
           for (int r = 0; r < 2; ++r) trace_path(model, options, times.emplace_back());
-        std::sort(times.begin(), times.end());
-        const double seconds = times[times.size() / 2];
+        const double seconds = io::median(times);
         double error = path_error(p, ref);
         if (!p.summary.ok()) {
           error_line(fmt::format("{} at {:g} did not reach lambda_end: {}", sweep.method, setting, p.summary.message));
@@ -206,7 +200,7 @@ int work_precision(const std::string& scene_file, const std::string& out_dir) {
 
     const fs::path dir(out_dir);
     fs::create_directories(dir);
-    output::write_atomic(dir / "work-precision.csv", csv);
+    io::write_atomic(dir / "work-precision.csv", csv);
     render::write_chart(dir / "work-precision", chart, 1280, 720);
 
     // Where each sweep reaches a given error, for the README's ratios.

@@ -8,6 +8,7 @@ module;
 #include <string>
 export module lagrain.continuation;
 export import :types;
+export import lagrain.continuation.options;
 import lagrain.scene;
 import lagrain.assembly;
 import lagrain.linalg;
@@ -15,8 +16,9 @@ import lagrain.linalg;
 export namespace lagrain::continuation {
 
 // Traces the path from the reference state, or from `start` when given: a checkpoint (resume) or
-// a branch point of an earlier trace (Summary::branch_points, the diagram's new branches).
-Summary trace(const assembly::Model& model, const scene::PathOptions& options, const Observer& observer,
+// a branch point of an earlier trace (Summary::branch_points, the diagram's new branches). Bad
+// options throw options::OptionError (options.validate()) before anything is done.
+Summary trace(const assembly::Model& model, const PathOptions& options, const Observer& observer,
               const CheckpointSink& checkpoint = {}, const PathState* start = nullptr);
 
 }  // namespace lagrain::continuation

@@ -27,14 +27,7 @@ Tracer::Tracer(const assembly::Model& model, const scene::PathOptions& options, 
 
 // Assembler, solver and norm weights for the current free/prescribed split (again after pinning).
 void Tracer::rebuild() {
-  if (solver_) {
-    const auto& st = solver_->stats();
-    past_.analyze_seconds += st.analyze_seconds;
-    past_.factorize_seconds += st.factorize_seconds;
-    past_.solve_seconds += st.solve_seconds;
-    past_.factorizations += st.factorizations;
-    past_.solves += st.solves;
-  }
+  if (solver_) past_.add(solver_->stats());
   asm_ = std::make_unique<assembly::Assembler>(m_);
   solver_ = std::make_unique<linalg::SparseSolver>();
   weight_ = free_weights(m_);
@@ -154,12 +147,8 @@ Summary Tracer::stopped(const Solved& s) {
 Summary Tracer::finish(Termination t, std::string message) {
   summary_.termination = t;
   summary_.message = std::move(message);
-  linalg::SolverStats st = solver_->stats();  // plus those of solvers replaced after pinning
-  st.analyze_seconds += past_.analyze_seconds;
-  st.factorize_seconds += past_.factorize_seconds;
-  st.solve_seconds += past_.solve_seconds;
-  st.factorizations += past_.factorizations;
-  st.solves += past_.solves;
+  linalg::SolverStats st = past_;  // those of solvers replaced after pinning, plus this one's
+  st.add(solver_->stats());
   take_solver_stats(summary_, st);
   measure_band(m_, summary_);
   summary_.total_seconds = std::chrono::duration<double>(Clock::now() - start_).count();

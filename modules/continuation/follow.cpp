@@ -237,6 +237,7 @@ Summary Tracer::all_prescribed(Solved s) {
 
 Summary trace(const assembly::Model& model, const scene::PathOptions& options, const Observer& observer,
               const CheckpointSink& checkpoint, const PathState* start) {
+  options.validate();
   if (options.method == scene::Method::relax) return relax(model, options, observer);
   Tracer tracer(model, options, observer, checkpoint);
   return start ? tracer.start(*start) : tracer.run();

@@ -57,6 +57,7 @@ std::string Summary::full() const {
   row("lambda_end", fmt::format("{:.17g}", lambda_end));
   row("step", fmt::format("{:.17g}", initial_step));
   row("tolerance", fmt::format("{:.3g}", tolerance));
+  row("linear solver", solver_asked);
   row("threads (given / used)", fmt::format("{} / {}", threads_given > 0 ? std::to_string(threads_given) : "auto", threads_used));
   s += "\nDone\n";
   row("converged steps", fmt::format("{}", steps));
@@ -64,6 +65,7 @@ std::string Summary::full() const {
   row("corrector iterations", fmt::format("{}", iterations));
   row("cut-backs", fmt::format("{}", cutbacks));
   row("factorisations / solves", fmt::format("{} / {}", factorizations, solves));
+  row("factorisation used", fmt::format("{} (last); {} LL^T attempts fell back to LDL^T", solver_used, fallbacks));
   row("ordering", ordering);
   row("factor non-zeros", fmt::format("{:.0f}", factor_nonzeros));
   s += "\nTime (seconds)\n";
@@ -100,6 +102,7 @@ Summary describe(const assembly::Model& model, const scene::PathOptions& options
   s.lambda_end = options.lambda_end;
   s.tolerance = options.tolerance;
   s.initial_step = options.step;
+  s.solver_asked = linalg::backend_name(linalg::SolverOptions{}.backend);  // trace's solvers take the defaults
   const linalg::Threads threads = linalg::threads();
   s.threads_given = threads.given;
   s.threads_used = threads.used;
@@ -121,6 +124,8 @@ void take_solver_stats(Summary& s, const linalg::SolverStats& st) {
   s.solves = st.solves;
   s.factor_nonzeros = st.factor_nonzeros;
   s.ordering = st.ordering;
+  s.solver_used = st.used;
+  s.fallbacks = st.fallbacks;
 }
 
 double load_displacement(const assembly::Model& model, const std::vector<double>& u) {

@@ -18,33 +18,15 @@ module;
 #include <vector>
 #include <fmt/format.h>
 module lagrain.render:files;
+import lagrain.io;
 import lagrain.render;
 import :canvas;
 
 namespace lagrain::render {
 
-// A killed run never leaves a torn file: the bytes go to FILE.tmp, which is then renamed.
+// A killed run never leaves a torn file: lagrain.io's one atomic writer (FILE.tmp, then rename).
 void write_atomically(const std::filesystem::path& file, const std::vector<std::uint8_t>& bytes) {
-  std::filesystem::path temporary = file;
-  temporary += ".tmp";
-  {
-    std::ofstream out(temporary, std::ios::binary | std::ios::trunc);
-    if (out) out.write(reinterpret_cast<const char*>(bytes.data()), std::streamsize(bytes.size()));
-    if (out) out.close();
-    if (!out) {
-      const int error = errno;
-      std::error_code ignored;
-      std::filesystem::remove(temporary, ignored);
-      throw std::runtime_error(fmt::format("cannot write {}: {}", file.string(), std::strerror(error)));
-    }
-  }
-  std::error_code ec;
-  std::filesystem::rename(temporary, file, ec);
-  if (ec) {
-    std::error_code ignored;
-    std::filesystem::remove(temporary, ignored);
-    throw std::runtime_error(fmt::format("cannot write {}: {}", file.string(), ec.message()));
-  }
+  io::write_atomic(file, {reinterpret_cast<const char*>(bytes.data()), bytes.size()});
 }
 
 
