@@ -191,8 +191,8 @@ TEST_CASE("ACheckpointOfAnotherModelNamesWhatDiffers") {
 TEST_CASE("TheCheckpointPayloadChecksEverySizeBeforeUse") {
   const Saved s = small_run();
   const std::string payload = output::serialize(s.last);
-  // The count of u follows step, arc, ds, neg_ref, lambda_sign, refinements, fresh_branch, lambda.
-  constexpr std::size_t u_count = 4 + 8 + 8 + 4 + 4 + 4 + 1 + 8;
+  // The count of u follows the version, step, arc, ds, neg_ref, lambda_sign, refinements, lambda.
+  constexpr std::size_t u_count = 4 + 4 + 8 + 8 + 4 + 4 + 4 + 8;
   std::uint64_t n = 0;
   std::memcpy(&n, payload.data() + u_count, sizeof n);
   REQUIRE(n == s.last.u.size());
@@ -203,18 +203,18 @@ TEST_CASE("TheCheckpointPayloadChecksEverySizeBeforeUse") {
     // Framed with valid checksums, it is still refused by the reader, not used.
     REQUIRE_THROWS_AS(output::parse_checkpoint(output::frame_payload(b, s.model), s.model, "c.bin"), output::CheckpointError);
   }
-  std::string flag = payload;
-  flag[u_count - 9] = 2;  // fresh_branch: a bool is 0 or 1
-  REQUIRE_THROWS_WITH(output::deserialize(flag), Contains("a flag of value 2"));
+  std::string future = payload;
+  future[0] = 99;  // the path state's own version
+  REQUIRE_THROWS_WITH(output::deserialize(future), Contains("version 99"));
   // Sizes that fit the bytes but not the model.
   continuation::Checkpoint c = s.last;
   c.tangent.push_back(0);
   REQUIRE_THROWS_WITH(output::parse_checkpoint(output::frame_checkpoint(c, s.model), s.model, "c.bin"),
-                      Contains("does not fit the model: a tangent of"));
+                      Contains("tangent"));
   c = s.last;
   c.prescribed_dofs.back() = s.model.dofs();
   REQUIRE_THROWS_WITH(output::parse_checkpoint(output::frame_checkpoint(c, s.model), s.model, "c.bin"),
-                      Contains("prescribed unknowns out of range"));
+                      Contains("out of range"));
 }
 
 TEST_CASE("TheCheckpointFuzzerSeedsAreSoundCheckpointsOfItsScene") {

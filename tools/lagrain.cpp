@@ -3,6 +3,7 @@
 //   lagrain bench [--step | --load] [--threads N]     timings per Newton iteration (see README)
 //   lagrain gallery [--dir gallery] [--work out/gallery]   run every gallery scene, write gallery/images
 //   lagrain work-precision [--scene S] [--out DIR]    seconds against error of each method
+//   lagrain diagram SCENE.toml --out DIR [--no-frames] [--max-branches N]   the whole bifurcation diagram
 //   lagrain sweep TEMPLATE --set KEY=V1,V2 ... --out DIR [--jobs N] [--resume] [--chart Y:X]
 //   lagrain fit SCENE --target CURVE.csv --params a,b,c --out DIR   constants fitted to a curve
 // Exit status: 0 path reached lambda_end; 1 the solve stopped early (converged steps kept);
@@ -52,6 +53,15 @@ int main(int argc, char** argv) {
   std::string wp_scene = "gallery/shear-square.toml", wp_out = "gallery";
   wp->add_option("--scene", wp_scene, "scene file (TOML)")->capture_default_str();
   wp->add_option("--out", wp_out, "folder for work-precision.csv and work-precision.png")->capture_default_str();
+  auto* dia = cli.add_subcommand("diagram", "trace the primary path and both halves of every new branch met");
+  std::string dia_scene, dia_out;
+  app::DiagramOptions dia_options;
+  bool dia_no_frames = false;
+  dia->add_option("scene", dia_scene, "scene file (TOML)")->required();
+  dia->add_option("--out", dia_out, "folder for the branches' run folders, diagram.csv and diagram.png")->required();
+  dia->add_flag("--no-frames", dia_no_frames, "do not render PNG frames");
+  dia->add_option("--max-branches", dia_options.max_branches, "branches traced at most, the primary included")
+      ->capture_default_str();
   auto* sweep = cli.add_subcommand("sweep", "run a template scene over the cartesian product of parameter values");
   app::SweepOptions sweep_options;
   sweep->add_option("template", sweep_options.template_file, "template scene file (TOML)")->required();
@@ -80,6 +90,10 @@ int main(int argc, char** argv) {
   if (*bench) return app::bench(bench_options);
   if (*gallery) return app::gallery(gallery_dir, work_dir);
   if (*wp) return app::work_precision(wp_scene, wp_out);
+  if (*dia) {
+    dia_options.frames = !dia_no_frames;
+    return app::diagram(dia_scene, dia_out, dia_options);
+  }
   if (*sweep) {
     std::error_code ec;  // the runs are children of this very program
     sweep_options.program = std::filesystem::read_symlink("/proc/self/exe", ec).string();

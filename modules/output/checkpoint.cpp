@@ -104,7 +104,7 @@ void check_fits(const continuation::Checkpoint& c, const assembly::Model& m, std
 }  // namespace
 
 std::string frame_checkpoint(const continuation::Checkpoint& c, const assembly::Model& model) {
-  return frame_payload(serialize(c), model);
+  return frame_payload(output::serialize(c), model);
 }
 
 std::string frame_payload(std::string_view payload, const assembly::Model& model) {
@@ -146,7 +146,7 @@ continuation::Checkpoint parse_checkpoint(std::string_view bytes, const assembly
   if (io::fnv1a(payload) != h.payload_checksum) refuse(name, "damaged checkpoint: its payload's checksum does not match");
   continuation::Checkpoint c;
   try {
-    c = deserialize(payload);
+    c = output::deserialize(payload);
   } catch (const std::runtime_error& e) {
     refuse(name, fmt::format("damaged checkpoint payload: {}", e.what()));
   }
