@@ -56,6 +56,7 @@ target_sources(lagrain_core PUBLIC FILE_SET CXX_MODULES BASE_DIRS modules FILES
   modules/geometry/geometry.cppm
   modules/energies/energies.cppm
   modules/energies/contact.cppm
+  modules/linalg/krylov.cppm
   modules/linalg/linalg.cppm
   modules/assembly/assembly.cppm
   modules/continuation/types.cppm
@@ -65,6 +66,7 @@ target_sources(lagrain_core PUBLIC FILE_SET CXX_MODULES BASE_DIRS modules FILES
   modules/render/render.cppm
   modules/render/canvas.cppm
   modules/render/text.cppm
+  modules/render/gl_api.cppm
   modules/render/gl.cppm
   modules/render/files.cppm
   modules/app/app.cppm
@@ -73,8 +75,12 @@ target_sources(lagrain_core PUBLIC FILE_SET CXX_MODULES BASE_DIRS modules FILES
 file(GLOB LAGRAIN_IMPL CONFIGURE_DEPENDS modules/*/*.cpp)
 target_sources(lagrain_core PRIVATE ${LAGRAIN_IMPL})
 target_include_directories(lagrain_core PRIVATE ${CHOLMOD_INCLUDE_DIR})
+# OSMesa's headers only: the renderer dlopens libOSMesa at its first frame (render/gl_api.cppm), so a
+# run without frames never loads it nor the LLVM it pulls in.
+target_include_directories(lagrain_core PRIVATE ${osmesa_INCLUDE_DIRS})
+target_compile_options(lagrain_core PRIVATE ${osmesa_CFLAGS_OTHER})
 target_link_libraries(lagrain_core PUBLIC
-  Eigen3::Eigen OpenMP::OpenMP_CXX fmt::fmt PNG::PNG tomlplusplus::tomlplusplus PkgConfig::osmesa PkgConfig::cairo
+  Eigen3::Eigen OpenMP::OpenMP_CXX fmt::fmt PNG::PNG tomlplusplus::tomlplusplus PkgConfig::cairo ${CMAKE_DL_LIBS}
   ${CHOLMOD_LIBRARY} ${SUITESPARSECONFIG_LIBRARY} Ceres::ceres)
 target_compile_options(lagrain_core PRIVATE -Wall -Wextra)
 

@@ -31,6 +31,7 @@ void Tracer::rebuild() {
   asm_ = std::make_unique<assembly::Assembler>(m_);
   patterns_seen_ = asm_->patterns();
   solver_ = std::make_unique<linalg::SparseSolver>();
+  factored_ = false;
   weight_ = free_weights(m_);
   mode_.clear();
 }
@@ -44,7 +45,9 @@ bool Tracer::evaluate(Point& x) {
   return std::isfinite(ev_.residual_norm) && std::isfinite(ev_.energy());
 }
 
-linalg::FactorStatus Tracer::factorize() {
+linalg::FactorStatus Tracer::factorize(Refactor why) { return factorize(asm_->matrix(), why); }
+
+linalg::FactorStatus Tracer::factorize(const linalg::SymmetricMatrix& K, Refactor why) {
   if (m_.free() == 0) {  // everything prescribed (an assembly failed to pieces): nothing to factorise
     negative_ = 0;
     return linalg::FactorStatus::positive_definite;
@@ -53,8 +56,11 @@ linalg::FactorStatus Tracer::factorize() {
     solver_->new_pattern();
     patterns_seen_ = asm_->patterns();
   }
-  const auto s = solver_->factorize(asm_->matrix());
+  ++reasons_[static_cast<int>(why)];
+  const auto s = solver_->factorize(K);
   negative_ = solver_->negative_eigenvalues();
+  factored_ = s != linalg::FactorStatus::singular;
+  factor_contacts_ = ev_.contacts, factor_version_ = model_version_;
   return s;
 }
 
@@ -156,6 +162,9 @@ Summary Tracer::finish(Termination t, std::string message) {
   linalg::SolverStats st = past_;  // those of solvers replaced after pinning, plus this one's
   st.add(solver_->stats());
   take_solver_stats(summary_, st);
+  summary_.factorization_reasons.clear();
+  for (int r = 0; r < refactor_kinds; ++r)
+    if (reasons_[r] > 0) summary_.factorization_reasons.push_back({refactor_name(Refactor(r)), reasons_[r]});
   measure_band(m_, summary_);
   summary_.total_seconds = std::chrono::duration<double>(Clock::now() - start_).count();
   return summary_;

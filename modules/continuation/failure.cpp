@@ -69,6 +69,7 @@ bool Tracer::settle(Solved& cur, Tangent& t0, std::string& why) {
       const double next = std::min(1.0, tau + dtau);
       for (std::size_t h = 0; h < hits.size(); ++h)
         m_.constants[hits[h].pair] = {(1 - next) * k[h].a, (1 - next) * k[h].b, (1 - next) * k[h].c};
+      ++model_version_;  // K_ff lost stiffness: a factor from before is a stale preconditioner (issue 12)
       if (next == 1 && !pinned) {
         pinned = true;
         const auto support = assembly::rigid_support(m_, active_, &x.u);  // contacts hold too (issue 11)
@@ -105,7 +106,7 @@ bool Tracer::settle(Solved& cur, Tangent& t0, std::string& why) {
     out.iterations = its;
     out.history = std::move(hist);
     keep(out);
-    out.singular = factorize() == linalg::FactorStatus::singular;
+    out.singular = factorize(Refactor::equilibrium) == linalg::FactorStatus::singular;
     out.negative = negative_;
     oriented_tangent(out, t0);
     std::vector<std::pair<int, std::string>> broken;
@@ -135,8 +136,7 @@ bool Tracer::descend(Point& x, int& iterations, std::vector<double>& history) {
     if (rel <= o_.tolerance) return true;
     linalg::SymmetricMatrix K = asm_->matrix();
     for (int f = 0; f < K.n; ++f) K.values[K.colptr[f + 1] - 1] += mu * weight_[f];  // diagonal: last of its column
-    if (asm_->patterns() != patterns_seen_) solver_->new_pattern(), patterns_seen_ = asm_->patterns();
-    if (solver_->factorize(K) != linalg::FactorStatus::positive_definite) {
+    if (factorize(K, Refactor::descent) != linalg::FactorStatus::positive_definite) {
       mu *= 4;
       continue;
     }

@@ -24,7 +24,7 @@ Summary Tracer::run() {
   s0.x = {std::vector<double>(m_.dofs(), 0.0), 0.0};
   if (!evaluate(s0.x)) return finish(Termination::no_convergence, "non-finite energy at the reference state");
   s0.history = {ev_.relative_residual()};
-  if (factorize() == linalg::FactorStatus::singular) {
+  if (factorize(Refactor::reference) == linalg::FactorStatus::singular) {
     keep(s0);
     s0.negative = negative_;
     record(s0, Event::none, 0);
@@ -72,7 +72,7 @@ Summary Tracer::start(const PathState& c) {
   s0.x = {c.u, c.lambda};
   if (!evaluate(s0.x)) return finish(Termination::no_convergence, "the path state's equilibrium is not finite");
   keep(s0);
-  s0.singular = factorize() == linalg::FactorStatus::singular;
+  s0.singular = factorize(Refactor::reference) == linalg::FactorStatus::singular;
   s0.negative = negative_;
   s0.t = {c.tangent, c.tangent_lambda};
   s0.history = {s0.residual};

@@ -20,6 +20,10 @@ void PathOptions::validate() const {
   check_number("path.relax_tolerance", relax_tolerance, between(0, 1, true, true));
   check_integer("path.relax_max_iterations", relax_max_iterations, at_least(1));
   check_integer("path.threads", threads, at_least(0));
+  if (linear_solver != LinearSolver::direct && linear_solver != LinearSolver::krylov)
+    throw OptionError("path.linear_solver", fmt::format("unknown linear solver {}", static_cast<int>(linear_solver)));
+  check_number("path.krylov_tolerance", krylov_tolerance, between(0, 1, true, true));
+  check_integer("path.krylov_max_iterations", krylov_max_iterations, at_least(1));
   if (method != Method::riks && method != Method::newton && method != Method::relax)
     throw OptionError("path.method", fmt::format("unknown method {}", static_cast<int>(method)));
   if (branch != Branch::switch_branch && branch != Branch::stay)

@@ -9,6 +9,8 @@ export namespace lagrain::continuation {
 
 enum class Method { riks, newton, relax };
 enum class Branch { switch_branch, stay };
+// How the corrector solves its Newton systems (README "Convergence").
+enum class LinearSolver { direct, krylov };
 
 struct PathOptions {
   Method method = Method::riks;
@@ -23,6 +25,17 @@ struct PathOptions {
   Branch branch = Branch::switch_branch;  // at a simple bifurcation
   double relax_tolerance = 1e-6;      // relax: relative residual (as `tolerance`) that ends FIRE at a lambda; in (0, 1)
   int relax_max_iterations = 1000000; // relax: FIRE iterations per lambda before the run fails; >= 1
+  // krylov: GMRES preconditioned by the factorisation of the last converged state, refactorising
+  // only when it needs more than krylov_max_iterations or stalls (one factorisation per step in the
+  // steady state); direct: a factorisation per corrector iteration. Default krylov: the faster one
+  // measured at every size (README, Performance).
+  LinearSolver linear_solver = LinearSolver::krylov;
+  // krylov: a solve stops at |K du + r| <= min(krylov_tolerance, relative residual) |r|: tight
+  // enough that the iterates are the direct solver's (the same iterations, the same steps); in (0, 1).
+  double krylov_tolerance = 1e-8;
+  // krylov: GMRES iterations per solve before refactorising; each costs one solve with the factor,
+  // 1/20-1/35 of a factorisation at 10^4-10^5 grains, so 20 stays below one factorisation; >= 1.
+  int krylov_max_iterations = 20;
   int threads = 0;              // threads of every parallel part; 0: the cores available (--threads wins); >= 0
 
   // Throws options::OptionError naming the first bad key ("path.step") and what is wrong with it.

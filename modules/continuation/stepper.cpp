@@ -40,16 +40,8 @@ bool Tracer::correct(Point& x, const Tangent* plane, int& iterations, std::vecto
     if (rel > previous && ++growth >= diverging_growths) return false;  // diverging: cut the step back
     previous = rel;
     if (m_.contact) contacts = ev_.contacts, before = x;
-    if (factorize() == linalg::FactorStatus::singular) return false;
-    rhs_.resize(ev_.residual.size());
-    for (std::size_t f = 0; f < rhs_.size(); ++f) rhs_[f] = -ev_.residual[f];
-    solver_->solve(rhs_, du_);
     double dl = 0;
-    if (plane) {
-      const auto v = velocity();
-      dl = -wdot(plane->u, du_) / (wdot(plane->u, v) + psi2_ * plane->lambda);
-      for (std::size_t f = 0; f < du_.size(); ++f) du_[f] += dl * v[f];
-    }
+    if (!newton_update(plane, rel, dl)) return false;
     for (int f = 0; f < m_.free(); ++f) x.u[m_.free_dofs[f]] += du_[f];
     x.lambda += dl;
     ++its;
@@ -100,7 +92,7 @@ bool Tracer::advance(const Solved& s0, const Tangent& t0, double sigma, bool lan
   keep(out);
   // A change of the contact set is a kink of the path, where the trapezoid does not hold (issue 11).
   if (!riks_ && s0.contacts == out.contacts && !same_branch(s0, out)) return false;
-  out.singular = factorize() == linalg::FactorStatus::singular;
+  out.singular = factorize(Refactor::equilibrium) == linalg::FactorStatus::singular;
   out.negative = negative_;
   oriented_tangent(out, t0);
   return true;

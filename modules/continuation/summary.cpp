@@ -65,6 +65,15 @@ std::string Summary::full() const {
   row("corrector iterations", fmt::format("{}", iterations));
   row("cut-backs", fmt::format("{}", cutbacks));
   row("factorisations / solves", fmt::format("{} / {}", factorizations, solves));
+  row("numeric factorisations", fmt::format("{}", factorizations));
+  std::string why;
+  for (const auto& [reason, count] : factorization_reasons) why += fmt::format("{}{} {}", why.empty() ? "" : ", ", reason, count);
+  row("factorisation reasons", why.empty() ? "none" : why);
+  row("corrector linear systems", linear_solver == "krylov"
+                                      ? fmt::format("krylov: {} GMRES solves, {} iterations ({:.2f} per solve)", krylov_solves,
+                                                    krylov_iterations, krylov_solves ? double(krylov_iterations) / krylov_solves : 0.0)
+                                      : std::string("direct: a factorisation per iteration"));
+  row("iterations / factorisation", factorizations ? fmt::format("{:.2f}", double(iterations) / factorizations) : "-");
   row("symbolic analyses", fmt::format("{}", analyses));
   row("factorisation used", fmt::format("{} (last); {} LL^T attempts fell back to LDL^T", solver_used, fallbacks));
   row("ordering", ordering);
@@ -104,6 +113,7 @@ Summary describe(const assembly::Model& model, const scene::PathOptions& options
   s.tolerance = options.tolerance;
   s.initial_step = options.step;
   s.solver_asked = linalg::backend_name(linalg::SolverOptions{}.backend);  // trace's solvers take the defaults
+  s.linear_solver = options.linear_solver == scene::LinearSolver::krylov ? "krylov" : "direct";
   const linalg::Threads threads = linalg::threads();
   s.threads_given = threads.given;
   s.threads_used = threads.used;

@@ -5,6 +5,7 @@
 // failure.cpp (interactions that fail), follow.cpp (the path loop and the path state), root.cpp
 // (the one bracketing root finder). Not exported.
 module;
+#include <array>
 #include <chrono>
 #include <cmath>
 #include <functional>
@@ -57,6 +58,22 @@ inline constexpr double singular_shift = 1e-9;
 inline constexpr double max_turn = 0.8;
 // Branch switching: the first step is halved at most this many times until it leaves the known branch.
 inline constexpr int switch_tries = 5;
+
+// Why a numeric factorisation is made; the summary counts each (issue 12).
+enum class Refactor {
+  reference,       // the first state (or the one a path state resumes from)
+  equilibrium,     // a converged state: its inertia, its tangent, the next corrector's preconditioner
+  newton,          // linear_solver = "direct": a corrector iteration
+  no_factor,       // krylov: no factor to precondition with (after pinning rebuilt the solver)
+  krylov_limit,    // krylov: GMRES needed more than krylov_max_iterations
+  krylov_stalled,  // krylov: GMRES stalled or met a NaN
+  contact,         // krylov: GMRES failed after the contact set changed since the factor
+  failure,         // krylov: GMRES failed after failed pairs changed K_ff since the factor
+  mode,            // the null vector at a bifurcation point (inverse iteration)
+  descent,         // a damped step of the descent past a failure's fold (K_ff + mu W)
+};
+inline constexpr int refactor_kinds = 10;
+const char* refactor_name(Refactor r);
 
 using Clock = std::chrono::steady_clock;
 
@@ -137,7 +154,8 @@ class Tracer {
   // engine.cpp: evaluation, linear algebra, the metric.
   void rebuild();
   bool evaluate(Point& x);
-  linalg::FactorStatus factorize();
+  linalg::FactorStatus factorize(Refactor why);
+  linalg::FactorStatus factorize(const linalg::SymmetricMatrix& K, Refactor why);
   double wdot(const std::vector<double>& a, const std::vector<double>& b) const;
   double mdot(const Tangent& a, const Tangent& b) const;
   std::vector<double> velocity();
@@ -155,6 +173,12 @@ class Tracer {
   bool bordered_solve(linalg::SparseSolver& solver, const std::vector<double>& c, double d,
                       std::vector<double>& z, double& zl);
   void oriented_tangent(Solved& s, const Tangent& t0);
+
+  // linear.cpp: the corrector's Newton update (du_, dl) at the current evaluation; false: singular.
+  bool newton_update(const Tangent* plane, double rel, double& dl);
+  void direct_update(const Tangent* plane, double& dl);
+  bool krylov_update(const Tangent* plane, double rel, double& dl);
+  Refactor stale_reason(linalg::KrylovStatus status) const;
 
   // stepper.cpp: one step, Riks or load control.
   bool correct(Point& x, const Tangent* plane, int& iterations, std::vector<double>& history);
@@ -215,6 +239,11 @@ class Tracer {
   Tangent tangent_;
   int negative_ = 0, step_ = 0;
   int patterns_seen_ = 0;  // the Assembler's pattern count the solver analysed (issue 11)
+  // Issue 12: factorisations by reason; whether solver_ holds a usable factor, and what the
+  // factorised K_ff had (its contact count, the model's version: bumped when failed pairs change it).
+  std::array<int, refactor_kinds> reasons_{};
+  bool factored_ = false;
+  int factor_contacts_ = 0, factor_version_ = 0, model_version_ = 0;
   Clock::time_point start_;
   Summary summary_;
 };

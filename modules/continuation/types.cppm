@@ -5,6 +5,7 @@ module;
 #include <functional>
 #include <string>
 #include <string_view>
+#include <utility>
 #include <vector>
 export module lagrain.continuation:types;
 
@@ -126,6 +127,12 @@ struct Summary {
   std::string ordering;
   std::string solver_asked, solver_used;  // the backend asked for; the factorisation the last solve used
   int fallbacks = 0;                      // supernodal LL^T attempts that failed over to LDL^T (indefinite K)
+  // The corrector's linear systems (issue 12): "direct" or "krylov" ([path] linear_solver); why
+  // each numeric factorisation was made (reason, count; those made, in a fixed order); GMRES solves
+  // and their iterations (each one solve with a factor).
+  std::string linear_solver = "direct";
+  std::vector<std::pair<std::string, int>> factorization_reasons;
+  int krylov_solves = 0, krylov_iterations = 0;
   bool ok() const { return termination == Termination::reached_end; }
   std::string brief() const;  // one line
   std::string full() const;   // a table of sizes, counts, times, and the termination

@@ -8,6 +8,7 @@ module;
 #include <vector>
 export module lagrain.linalg;
 export import lagrain.options;
+export import :krylov;  // GMRES (krylov.cppm, issue 12)
 
 export namespace lagrain::linalg {
 

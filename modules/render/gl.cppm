@@ -1,7 +1,6 @@
 // lagrain.render:gl — the OSMesa OpenGL 3.3 context (llvmpipe, no display) and its two instanced
 // shaders: anti-aliased discs with outline and rotation mark, and round-capped line segments.
 module;
-#define GL_GLEXT_PROTOTYPES
 #include <GL/gl.h>
 #include <GL/glext.h>
 #include <GL/osmesa.h>
@@ -18,6 +17,7 @@ module;
 module lagrain.render:gl;
 import lagrain.render;
 import :canvas;
+import :gl_api;
 
 namespace lagrain::render {
 
@@ -123,15 +123,15 @@ void main() {
 )";
 
 GLuint compile_shader(GLenum type, const std::string& source) {
-  const GLuint shader = glCreateShader(type);
+  const GLuint shader = gl().CreateShader(type);
   const char* text = source.c_str();
-  glShaderSource(shader, 1, &text, nullptr);
-  glCompileShader(shader);
+  gl().ShaderSource(shader, 1, &text, nullptr);
+  gl().CompileShader(shader);
   GLint ok = 0;
-  glGetShaderiv(shader, GL_COMPILE_STATUS, &ok);
+  gl().GetShaderiv(shader, GL_COMPILE_STATUS, &ok);
   if (!ok) {
     char log[2048] = "";
-    glGetShaderInfoLog(shader, sizeof log, nullptr, log);
+    gl().GetShaderInfoLog(shader, sizeof log, nullptr, log);
     throw std::runtime_error(fmt::format("Renderer: shader does not compile: {}", log));
   }
   return shader;
@@ -140,17 +140,17 @@ GLuint compile_shader(GLenum type, const std::string& source) {
 GLuint link_program(const char* vertex, const char* fragment) {
   const GLuint vs = compile_shader(GL_VERTEX_SHADER, vertex);
   const GLuint fs = compile_shader(GL_FRAGMENT_SHADER, std::string("#version 330 core\n") + kCoverageGlsl + fragment);
-  const GLuint program = glCreateProgram();
-  glAttachShader(program, vs);
-  glAttachShader(program, fs);
-  glLinkProgram(program);
-  glDeleteShader(vs);
-  glDeleteShader(fs);
+  const GLuint program = gl().CreateProgram();
+  gl().AttachShader(program, vs);
+  gl().AttachShader(program, fs);
+  gl().LinkProgram(program);
+  gl().DeleteShader(vs);
+  gl().DeleteShader(fs);
   GLint ok = 0;
-  glGetProgramiv(program, GL_LINK_STATUS, &ok);
+  gl().GetProgramiv(program, GL_LINK_STATUS, &ok);
   if (!ok) {
     char log[2048] = "";
-    glGetProgramInfoLog(program, sizeof log, nullptr, log);
+    gl().GetProgramInfoLog(program, sizeof log, nullptr, log);
     throw std::runtime_error(fmt::format("Renderer: shader program does not link: {}", log));
   }
   return program;
@@ -158,17 +158,20 @@ GLuint link_program(const char* vertex, const char* fragment) {
 
 // Per-instance attribute `location`: `count` components at `offset` in a struct of `stride` bytes.
 void instance_attribute(GLuint location, int count, GLenum type, std::size_t offset, int stride) {
-  glEnableVertexAttribArray(location);
-  glVertexAttribPointer(location, count, type, type == GL_UNSIGNED_BYTE ? GL_TRUE : GL_FALSE, stride,
+  gl().EnableVertexAttribArray(location);
+  gl().VertexAttribPointer(location, count, type, type == GL_UNSIGNED_BYTE ? GL_TRUE : GL_FALSE, stride,
                         reinterpret_cast<const void*>(offset));
-  glVertexAttribDivisor(location, 1);
+  gl().VertexAttribDivisor(location, 1);
 }
 
 class GlContext {
  public:
-  using Context = std::unique_ptr<std::remove_pointer_t<OSMesaContext>, decltype(&OSMesaDestroyContext)>;
+  struct Destroy {
+    void operator()(OSMesaContext c) const { gl().DestroyContext(c); }
+  };
+  using Context = std::unique_ptr<std::remove_pointer_t<OSMesaContext>, Destroy>;
   int width, height;
-  Context context{nullptr, &OSMesaDestroyContext};
+  Context context;
   std::vector<std::uint8_t> rgba;  // OSMesa's colour buffer, bottom row first
   GLuint disc_program = 0, segment_program = 0;
   GLuint quad = 0, disc_vao = 0, disc_buffer = 0, segment_vao = 0, segment_buffer = 0;
@@ -178,16 +181,16 @@ class GlContext {
     const int attributes[] = {OSMESA_FORMAT, OSMESA_RGBA, OSMESA_DEPTH_BITS, 0, OSMESA_STENCIL_BITS, 0,
                               OSMESA_ACCUM_BITS, 0, OSMESA_PROFILE, OSMESA_CORE_PROFILE,
                               OSMESA_CONTEXT_MAJOR_VERSION, 3, OSMESA_CONTEXT_MINOR_VERSION, 3, 0};
-    context.reset(OSMesaCreateContextAttribs(attributes, nullptr));
+    context.reset(gl().CreateContextAttribs(attributes, nullptr));
     if (!context) throw std::runtime_error("Renderer: cannot create an OSMesa OpenGL 3.3 core-profile context");
     rgba.resize(std::size_t(w) * h * 4);
     make_current();
     disc_program = link_program(kDiscVertex, kDiscFragment);
     segment_program = link_program(kSegmentVertex, kSegmentFragment);
     const float corners[] = {-1, -1, 1, -1, -1, 1, 1, 1};
-    glGenBuffers(1, &quad);
-    glBindBuffer(GL_ARRAY_BUFFER, quad);
-    glBufferData(GL_ARRAY_BUFFER, sizeof corners, corners, GL_STATIC_DRAW);
+    gl().GenBuffers(1, &quad);
+    gl().BindBuffer(GL_ARRAY_BUFFER, quad);
+    gl().BufferData(GL_ARRAY_BUFFER, sizeof corners, corners, GL_STATIC_DRAW);
     disc_vao = instanced_vao(disc_buffer);
     instance_attribute(1, 4, GL_FLOAT, offsetof(DiscInstance, x), sizeof(DiscInstance));
     instance_attribute(2, 4, GL_UNSIGNED_BYTE, offsetof(DiscInstance, fill), sizeof(DiscInstance));
@@ -195,80 +198,80 @@ class GlContext {
     instance_attribute(1, 4, GL_FLOAT, offsetof(SegmentInstance, x0), sizeof(SegmentInstance));
     instance_attribute(2, 1, GL_FLOAT, offsetof(SegmentInstance, half_width), sizeof(SegmentInstance));
     instance_attribute(3, 4, GL_UNSIGNED_BYTE, offsetof(SegmentInstance, color), sizeof(SegmentInstance));
-    glBindVertexArray(0);
-    if (const GLenum error = glGetError(); error != GL_NO_ERROR)
+    gl().BindVertexArray(0);
+    if (const GLenum error = gl().GetError(); error != GL_NO_ERROR)
       throw std::runtime_error(fmt::format("Renderer: OpenGL setup failed (error 0x{:x})", error));
   }
 
   ~GlContext() {
     make_current();
-    glDeleteVertexArrays(1, &disc_vao);
-    glDeleteVertexArrays(1, &segment_vao);
+    gl().DeleteVertexArrays(1, &disc_vao);
+    gl().DeleteVertexArrays(1, &segment_vao);
     const GLuint buffers[] = {quad, disc_buffer, segment_buffer};
-    glDeleteBuffers(3, buffers);
-    glDeleteProgram(disc_program);
-    glDeleteProgram(segment_program);
+    gl().DeleteBuffers(3, buffers);
+    gl().DeleteProgram(disc_program);
+    gl().DeleteProgram(segment_program);
   }
 
   void make_current() {
-    if (!OSMesaMakeCurrent(context.get(), rgba.data(), GL_UNSIGNED_BYTE, width, height))
+    if (!gl().MakeCurrent(context.get(), rgba.data(), GL_UNSIGNED_BYTE, width, height))
       throw std::runtime_error(fmt::format("Renderer: cannot bind a {}x{} OSMesa buffer", width, height));
   }
 
   // A vertex array with the shared unit quad at location 0 and a fresh instance buffer bound.
   GLuint instanced_vao(GLuint& instance_buffer) {
     GLuint vao = 0;
-    glGenVertexArrays(1, &vao);
-    glBindVertexArray(vao);
-    glBindBuffer(GL_ARRAY_BUFFER, quad);
-    glEnableVertexAttribArray(0);
-    glVertexAttribPointer(0, 2, GL_FLOAT, GL_FALSE, 0, nullptr);
-    glGenBuffers(1, &instance_buffer);
-    glBindBuffer(GL_ARRAY_BUFFER, instance_buffer);
+    gl().GenVertexArrays(1, &vao);
+    gl().BindVertexArray(vao);
+    gl().BindBuffer(GL_ARRAY_BUFFER, quad);
+    gl().EnableVertexAttribArray(0);
+    gl().VertexAttribPointer(0, 2, GL_FLOAT, GL_FALSE, 0, nullptr);
+    gl().GenBuffers(1, &instance_buffer);
+    gl().BindBuffer(GL_ARRAY_BUFFER, instance_buffer);
     return vao;
   }
 
   // Makes this renderer's context current and clears the whole image.
   void begin() {
     make_current();
-    glViewport(0, 0, width, height);
-    glDisable(GL_SCISSOR_TEST);
-    glDisable(GL_DEPTH_TEST);
-    glClearColor(kBackground[0] / 255.f, kBackground[1] / 255.f, kBackground[2] / 255.f, 1.f);
-    glClear(GL_COLOR_BUFFER_BIT);
-    glEnable(GL_BLEND);
-    glBlendFunc(GL_SRC_ALPHA, GL_ONE_MINUS_SRC_ALPHA);
+    gl().Viewport(0, 0, width, height);
+    gl().Disable(GL_SCISSOR_TEST);
+    gl().Disable(GL_DEPTH_TEST);
+    gl().ClearColor(kBackground[0] / 255.f, kBackground[1] / 255.f, kBackground[2] / 255.f, 1.f);
+    gl().Clear(GL_COLOR_BUFFER_BIT);
+    gl().Enable(GL_BLEND);
+    gl().BlendFunc(GL_SRC_ALPHA, GL_ONE_MINUS_SRC_ALPHA);
   }
 
   // Later drawing (and clear_box) stays inside `box` (image coordinates).
   void clip(Box box) {
-    glEnable(GL_SCISSOR_TEST);
-    glScissor(box.x0, height - box.y1, std::max(0, box.width()), std::max(0, box.height()));
+    gl().Enable(GL_SCISSOR_TEST);
+    gl().Scissor(box.x0, height - box.y1, std::max(0, box.width()), std::max(0, box.height()));
   }
 
 
   void set_view_uniforms(GLuint program, const Transform& t) {
-    glUseProgram(program);
-    glUniform2f(glGetUniformLocation(program, "u_scale"), t.sx, t.sy);
-    glUniform2f(glGetUniformLocation(program, "u_offset"), t.ox, t.oy);
-    glUniform2f(glGetUniformLocation(program, "u_viewport"), float(width), float(height));
+    gl().UseProgram(program);
+    gl().Uniform2f(gl().GetUniformLocation(program, "u_scale"), t.sx, t.sy);
+    gl().Uniform2f(gl().GetUniformLocation(program, "u_offset"), t.ox, t.oy);
+    gl().Uniform2f(gl().GetUniformLocation(program, "u_viewport"), float(width), float(height));
   }
 
   template <class Instance>
   void draw_instances(GLuint vao, GLuint buffer, std::span<const Instance> items) {
     if (items.empty()) return;
-    glBindVertexArray(vao);
-    glBindBuffer(GL_ARRAY_BUFFER, buffer);
-    glBufferData(GL_ARRAY_BUFFER, GLsizeiptr(items.size_bytes()), items.data(), GL_STREAM_DRAW);
-    glDrawArraysInstanced(GL_TRIANGLE_STRIP, 0, 4, GLsizei(items.size()));
-    glBindVertexArray(0);
+    gl().BindVertexArray(vao);
+    gl().BindBuffer(GL_ARRAY_BUFFER, buffer);
+    gl().BufferData(GL_ARRAY_BUFFER, GLsizeiptr(items.size_bytes()), items.data(), GL_STREAM_DRAW);
+    gl().DrawArraysInstanced(GL_TRIANGLE_STRIP, 0, 4, GLsizei(items.size()));
+    gl().BindVertexArray(0);
   }
 
   void draw_discs(std::span<const DiscInstance> discs, const Transform& t, float outline_px, float mark_px) {
     set_view_uniforms(disc_program, t);
-    glUniform1f(glGetUniformLocation(disc_program, "u_outline_px"), outline_px);
-    glUniform1f(glGetUniformLocation(disc_program, "u_mark_px"), mark_px);
-    glUniform3f(glGetUniformLocation(disc_program, "u_ink"), kInk[0] / 255.f, kInk[1] / 255.f, kInk[2] / 255.f);
+    gl().Uniform1f(gl().GetUniformLocation(disc_program, "u_outline_px"), outline_px);
+    gl().Uniform1f(gl().GetUniformLocation(disc_program, "u_mark_px"), mark_px);
+    gl().Uniform3f(gl().GetUniformLocation(disc_program, "u_ink"), kInk[0] / 255.f, kInk[1] / 255.f, kInk[2] / 255.f);
     draw_instances(disc_vao, disc_buffer, discs);
   }
 
@@ -279,7 +282,7 @@ class GlContext {
 
   // Waits for GL and returns the image top row first.
   Image read() {
-    glFinish();
+    gl().Finish();
     Image image{width, height, std::vector<std::uint8_t>(std::size_t(width) * height * 3)};
     for (int y = 0; y < height; ++y) {
       const std::uint8_t* src = &rgba[std::size_t(height - 1 - y) * width * 4];

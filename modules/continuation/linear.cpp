@@ -1,0 +1,114 @@
+// The corrector's linear systems (issue 12). Direct: a factorisation of K_ff per Newton iteration.
+// Krylov: GMRES preconditioned by the factorisation solver_ holds (that of the last converged state:
+// K_ff changes little within a step), refactorising only when GMRES needs more than
+// krylov_max_iterations or stalls; for Riks GMRES runs on the bordered matrix (regular at a fold,
+// where K_ff is not), preconditioned by block elimination with the old factor.
+module;
+#include <algorithm>
+#include <cmath>
+#include <cstddef>
+#include <vector>
+module lagrain.continuation;
+import :tracer;
+import lagrain.linalg;
+
+namespace lagrain::continuation {
+
+const char* refactor_name(Refactor r) {
+  static const char* names[refactor_kinds] = {"reference state", "equilibrium",  "newton iteration",
+                                              "no factor",       "krylov limit", "krylov stalled",
+                                              "contact changed", "pair failed",  "bifurcation mode",
+                                              "descent"};
+  return names[static_cast<int>(r)];
+}
+
+// The Newton update on the current factorisation: K du = -r, and for Riks du += dl v with
+// K v = -dr/dlambda and dl keeping the update in the hyperplane normal to the plane.
+void Tracer::direct_update(const Tangent* plane, double& dl) {
+  rhs_.resize(ev_.residual.size());
+  for (std::size_t f = 0; f < rhs_.size(); ++f) rhs_[f] = -ev_.residual[f];
+  solver_->solve(rhs_, du_);
+  dl = 0;
+  if (plane) {
+    const auto v = velocity();
+    dl = -wdot(plane->u, du_) / (wdot(plane->u, v) + psi2_ * plane->lambda);
+    for (std::size_t f = 0; f < du_.size(); ++f) du_[f] += dl * v[f];
+  }
+}
+
+bool Tracer::newton_update(const Tangent* plane, double rel, double& dl) {
+  if (o_.linear_solver == scene::LinearSolver::krylov && m_.free() > 0) return krylov_update(plane, rel, dl);
+  if (factorize(Refactor::newton) == linalg::FactorStatus::singular) return false;
+  direct_update(plane, dl);
+  return true;
+}
+
+// Why GMRES on the old factor failed: what changed K_ff since it was made, else how GMRES ended.
+Refactor Tracer::stale_reason(linalg::KrylovStatus status) const {
+  if (factor_version_ != model_version_) return Refactor::failure;
+  if (m_.contact && ev_.contacts != factor_contacts_) return Refactor::contact;
+  return status == linalg::KrylovStatus::iteration_limit ? Refactor::krylov_limit : Refactor::krylov_stalled;
+}
+
+bool Tracer::krylov_update(const Tangent* plane, double rel, double& dl) {
+  const int nf = m_.free();
+  Refactor why = Refactor::no_factor;
+  if (factored_) {
+    const auto& K = asm_->matrix();
+    const auto& rl = ev_.dr_dlambda;
+    linalg::KrylovOptions ko;
+    // Exact enough that the iterate is Newton's: near the solution the error it leaves (rel times
+    // rel) is no more than Newton's own quadratic remainder, so the converged states agree too.
+    ko.tolerance = std::min(o_.krylov_tolerance, rel);
+    ko.max_iterations = o_.krylov_max_iterations;
+    const int n = plane ? nf + 1 : nf;
+    std::vector<double> b(n, 0.0), x, v0, a;
+    for (int f = 0; f < nf; ++f) b[f] = -ev_.residual[f];
+    double den = 1;
+    if (plane) {  // v0 = -P^-1 dr/dlambda once per iteration, for the bordered block elimination
+      std::vector<double> mrl(nf);
+      for (int f = 0; f < nf; ++f) mrl[f] = -rl[f];
+      solver_->solve(mrl, v0);
+      den = wdot(plane->u, v0) + psi2_ * plane->lambda;
+    }
+    const double d = plane ? psi2_ * plane->lambda : 0;
+    // y = [K, dr/dlambda; (W t_u)^T, psi^2 t_lambda] x (Riks), or K x.
+    const linalg::Operator A = [&](const std::vector<double>& in, std::vector<double>& out) {
+      out.resize(n);
+      K.multiply(in.data(), out.data());
+      if (!plane) return;
+      double c = d * in[nf];
+      for (int f = 0; f < nf; ++f) out[f] += rl[f] * in[nf], c += weight_[f] * plane->u[f] * in[f];
+      out[nf] = c;
+    };
+    // The same with the old factor P in place of K, inverted by block elimination.
+    const linalg::Operator M = [&](const std::vector<double>& in, std::vector<double>& out) {
+      if (!plane) {
+        solver_->solve(in, out);
+        return;
+      }
+      std::vector<double> y(in.begin(), in.begin() + nf);
+      solver_->solve(y, a);
+      const double zl = (in[nf] - wdot(plane->u, a)) / den;
+      out.resize(n);
+      for (int f = 0; f < nf; ++f) out[f] = a[f] + zl * v0[f];
+      out[nf] = zl;
+    };
+    linalg::KrylovResult res;
+    if (std::isfinite(den) && den != 0) res = linalg::gmres(A, M, b, x, ko);
+    ++summary_.krylov_solves;
+    summary_.krylov_iterations += res.iterations;
+    if (res.status == linalg::KrylovStatus::converged) {
+      du_.assign(x.begin(), x.begin() + nf);
+      dl = plane ? x[nf] : 0;
+      return true;
+    }
+    why = stale_reason(res.status);
+  }
+  // The factor no longer serves: one of this iterate, which also serves the iterations after it.
+  if (factorize(why) == linalg::FactorStatus::singular) return false;
+  direct_update(plane, dl);
+  return true;
+}
+
+}  // namespace lagrain::continuation
