@@ -173,13 +173,17 @@ testing::Traced same_path(const assembly::Model& m, scene::PathOptions o, int* d
   INFO(direct.summary.full() << "\n" << krylov.summary.full());
   REQUIRE(direct.summary.termination == krylov.summary.termination);
   REQUIRE(direct.steps.size() == krylov.steps.size());
+  // Below 1e-12 of the path's largest energy a state stores round-off only (a cascade that broke
+  // everything leaves 1e-28): relative agreement means nothing there.
+  double largest = 0;
+  for (const auto& s : direct.steps) largest = std::max(largest, std::abs(s.energy()));
   for (std::size_t k = 0; k < direct.steps.size(); ++k) {
     const auto &a = direct.steps[k], &b = krylov.steps[k];
-    INFO("step " << k << " lambda " << a.lambda << " / " << b.lambda);
+    INFO("step " << k << " lambda " << a.lambda << " / " << b.lambda << ", energy " << a.energy() << " / " << b.energy());
     REQUIRE(a.event == b.event);
     REQUIRE(a.negative_eigenvalues == b.negative_eigenvalues);
     REQUIRE(a.broken == b.broken);
-    const double scale = std::max({std::abs(a.energy()), std::abs(b.energy()), 1e-300});
+    const double scale = std::max({std::abs(a.energy()), std::abs(b.energy()), 1e-4 * largest});
     REQUIRE(std::abs(a.energy() - b.energy()) <= 1e-8 * scale);
     REQUIRE(std::abs(a.lambda - b.lambda) <= 1e-8 * std::max(std::abs(a.lambda), 1e-12));
   }
