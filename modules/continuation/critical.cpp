@@ -12,11 +12,22 @@ import :tracer;
 
 namespace lagrain::continuation {
 
+// While a critical point is located the corrector is direct: there K_ff is singular by construction,
+// and GMRES on the factor of a nearby state leaves errors its near-null mode magnifies (a symmetric
+// path located at a symmetry-breaking bifurcation drifts off symmetry by 1e-5 instead of 1e-9).
+struct DirectOnly {
+  bool& flag;
+  bool was;
+  explicit DirectOnly(bool& f) : flag(f), was(std::exchange(f, true)) {}
+  ~DirectOnly() { flag = was; }
+};
+
 // A fold between s0 (sigma = 0) and s1 (sigma = ds): Illinois on dlambda/ds, until
 // |lambda - lambda_fold| <= max|dlambda/ds| * bracket <= locate_tolerance |lambda|.
 // With `on_branch`, a trial point whose tangent turned as far as max_turn from t0 is refused (it
 // converged onto the other branch through a branch point).
 Solved Tracer::locate_limit(const Solved& s0, const Tangent& t0, double ds, Solved s1, bool on_branch) {
+  const DirectOnly direct(direct_only_);
   Solved best = s1, before, fold;
   bool a_interior = false, singular = false;
   const int after_sign = sign(s1.t.lambda);
@@ -52,6 +63,7 @@ Solved Tracer::locate_limit(const Solved& s0, const Tangent& t0, double ds, Solv
 // With `beyond`, also the closest point on the far side (a path that stays goes on from there, so
 // that its next step does not cross the same eigenvalue again).
 Solved Tracer::locate_bifurcation(const Solved& s0, const Tangent& t0, double ds, Solved s1, Solved* beyond) {
+  const DirectOnly direct(direct_only_);
   const int before = s0.negative, upward = s1.negative > before ? 1 : -1;
   s1.mu = nearest_eigenvalue(mode_);  // s1's factorisation is the current one
   s1.mode = mode_;

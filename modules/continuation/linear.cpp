@@ -18,7 +18,7 @@ const char* refactor_name(Refactor r) {
   static const char* names[refactor_kinds] = {"reference state", "equilibrium",  "newton iteration",
                                               "no factor",       "krylov limit", "krylov stalled",
                                               "contact changed", "pair failed",  "bifurcation mode",
-                                              "descent"};
+                                              "descent",         "locating"};
   return names[static_cast<int>(r)];
 }
 
@@ -37,8 +37,9 @@ void Tracer::direct_update(const Tangent* plane, double& dl) {
 }
 
 bool Tracer::newton_update(const Tangent* plane, double rel, double& dl) {
-  if (o_.linear_solver == scene::LinearSolver::krylov && m_.free() > 0) return krylov_update(plane, rel, dl);
-  if (factorize(Refactor::newton) == linalg::FactorStatus::singular) return false;
+  if (o_.linear_solver == scene::LinearSolver::krylov && !direct_only_ && m_.free() > 0)
+    return krylov_update(plane, rel, dl);
+  if (factorize(direct_only_ ? Refactor::locate : Refactor::newton) == linalg::FactorStatus::singular) return false;
   direct_update(plane, dl);
   return true;
 }

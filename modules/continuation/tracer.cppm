@@ -71,8 +71,9 @@ enum class Refactor {
   failure,         // krylov: GMRES failed after failed pairs changed K_ff since the factor
   mode,            // the null vector at a bifurcation point (inverse iteration)
   descent,         // a damped step of the descent past a failure's fold (K_ff + mu W)
+  locate,          // a corrector iteration while a critical point is located (always direct)
 };
-inline constexpr int refactor_kinds = 10;
+inline constexpr int refactor_kinds = 11;
 const char* refactor_name(Refactor r);
 
 using Clock = std::chrono::steady_clock;
@@ -243,6 +244,7 @@ class Tracer {
   // factorised K_ff had (its contact count, the model's version: bumped when failed pairs change it).
   std::array<int, refactor_kinds> reasons_{};
   bool factored_ = false;
+  bool direct_only_ = false;  // set while a critical point is located (critical.cpp)
   int factor_contacts_ = 0, factor_version_ = 0, model_version_ = 0;
   Clock::time_point start_;
   Summary summary_;
