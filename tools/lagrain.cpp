@@ -3,12 +3,14 @@
 //   lagrain bench [--step | --load] [--threads N]     timings per Newton iteration (see README)
 //   lagrain gallery [--dir gallery] [--work out/gallery]   run every gallery scene, write gallery/images
 //   lagrain work-precision [--scene S] [--out DIR]    seconds against error of each method
+//   lagrain work-precision --sizes 20x10 100x100 [--peers scipy,yade] [--out DIR]   at sizes, with peers
 //   lagrain diagram SCENE.toml --out DIR [--no-frames] [--max-branches N]   the whole bifurcation diagram
 //   lagrain sweep TEMPLATE --set KEY=V1,V2 ... --out DIR [--jobs N] [--resume] [--chart Y:X]
 //   lagrain fit SCENE --target CURVE.csv --params a,b,c --out DIR   constants fitted to a curve
 // Exit status: 0 path reached lambda_end; 1 the solve stopped early (converged steps kept);
 // 2 invalid scene or command line (nothing written).
 #include <CLI/CLI.hpp>
+#include <cstdio>
 #include <filesystem>
 #include <string>
 import lagrain.app;
@@ -53,6 +55,20 @@ int main(int argc, char** argv) {
   std::string wp_scene = "gallery/shear-square.toml", wp_out = "gallery";
   wp->add_option("--scene", wp_scene, "scene file (TOML)")->capture_default_str();
   wp->add_option("--out", wp_out, "folder for work-precision.csv and work-precision.png")->capture_default_str();
+  app::WorkPrecisionOptions wp_options;
+  wp->add_option("--sizes", wp_options.sizes, "NXxNY shears instead of --scene: work-precision-NXxNY.csv/.png each, "
+                 "and work-precision-sizes.csv/.png")->excludes("--scene");
+  wp->add_option("--peers", wp_options.peers, "with --sizes: peers to run too, any of scipy, yade")->delimiter(',');
+  wp->add_option("--work", wp_options.work_dir, "with --sizes: folder of the run folders and the peers' outputs")
+      ->capture_default_str();
+  wp->add_option("--peers-dir", wp_options.peers_dir, "with --sizes: folder of scipy_newton.py and yade_relax.py")
+      ->capture_default_str();
+  wp->add_option("--budget", wp_options.budget, "with --sizes: a run longer than this many seconds ends its sweep")
+      ->capture_default_str()->check(CLI::PositiveNumber);
+  wp->add_option("--yade-seconds", wp_options.yade_seconds, "with --sizes: YADE stops at this wall time")
+      ->capture_default_str()->check(CLI::PositiveNumber);
+  wp->add_option("--threads", wp_options.threads, "with --sizes: threads of our runs and of YADE")
+      ->capture_default_str()->check(CLI::Range(1, 4096));
   auto* dia = cli.add_subcommand("diagram", "trace the primary path and both halves of every new branch met");
   std::string dia_scene, dia_out;
   app::DiagramOptions dia_options;
@@ -89,6 +105,17 @@ int main(int argc, char** argv) {
   if (*bench && bench_options.load && bench->count("--repeats") == 0) bench_options.repeats = 3;
   if (*bench) return app::bench(bench_options);
   if (*gallery) return app::gallery(gallery_dir, work_dir);
+  if (*wp && !wp_options.sizes.empty()) {
+    wp_options.out_dir = wp_out;
+    std::error_code ec;  // the runs are children of this very program
+    wp_options.program = std::filesystem::read_symlink("/proc/self/exe", ec).string();
+    if (ec) wp_options.program = argv[0];
+    return app::work_precision_sizes(wp_options);
+  }
+  if (*wp && !wp_options.peers.empty()) {
+    std::fprintf(stderr, "lagrain: --peers needs --sizes (see lagrain --help)\n");
+    return 2;
+  }
   if (*wp) return app::work_precision(wp_scene, wp_out);
   if (*dia) {
     dia_options.frames = !dia_no_frames;

@@ -48,6 +48,27 @@ int gallery(const std::string& gallery_dir, const std::string& work_dir);
 // Returns 0, 1 if a run failed or a file could not be written, 2 for an invalid scene.
 int work_precision(const std::string& scene_file, const std::string& out_dir);
 
+// `lagrain work-precision --sizes NXxNY ...` (wp_sizes.cpp): at each size the same shear (square packing,
+// bottom clamped, top moved by `shift` and held), every method of ours over a range of its settings and
+// the asked peers, each a whole process timed; every final state measured against a tight Riks
+// reference under our exact model. Writes OUT/work-precision-<size>.csv and .png/.svg/.pdf per size and
+// OUT/work-precision-sizes.csv/.png/.svg/.pdf (seconds to a displacement error of 1e-6 against grains).
+// Returns 0, 1 if a run of ours failed or a file could not be written, 2 for invalid input.
+struct WorkPrecisionOptions {
+  std::vector<std::string> sizes;   // "NXxNY", e.g. 20x10 100x100 316x316
+  std::vector<std::string> peers;   // any of "scipy", "yade" (missing ones are said and skipped)
+  std::string out_dir = "gallery";  // CSVs and charts
+  std::string work_dir = "out/work-precision";  // run folders and peers' outputs
+  std::string peers_dir = "bench/peers";        // scipy_newton.py and yade_relax.py
+  std::string program;              // the lagrain executable the runs are children of
+  double shift = 0.5;               // the top row's displacement at lambda = 1
+  double budget = 300;              // a run longer than this (seconds) ends its sweep: the rest is skipped
+  double yade_seconds = 900;        // YADE stops at this wall time whatever threshold it reached
+  int threads = 1;                  // threads of our runs (YADE -j the same; scipy is single-threaded)
+  bool quiet = false;               // no table on stdout
+};
+int work_precision_sizes(const WorkPrecisionOptions& options);
+
 // `lagrain diagram`: the primary path and, from every simple bifurcation met, both halves of the
 // new branch (recursively), each an ordinary run folder out_dir/branch-NN; out_dir/diagram.csv and
 // diagram.png. Returns 0, 1 if a branch failed (or a file could not be written), 2 for bad input.
@@ -130,6 +151,44 @@ std::vector<std::string> split_cells(const std::string& line, char sep);
 struct InvalidInput : std::runtime_error {
   using std::runtime_error::runtime_error;
 };
+
+// wp_runs.cpp: a child process (argv[0] the program), stdout and stderr into `log`, OMP threads set;
+// its exit status (128 + signal when killed) and wall seconds from before the fork to its end.
+struct ProcessResult {
+  int status = 0;
+  double seconds = 0;
+  double started_epoch = 0;  // system clock at the fork, seconds since 1970 (for a peer's own timestamps)
+};
+ProcessResult run_process(const std::vector<std::string>& argv, const std::filesystem::path& log, int threads);
+// A state file (grain,x,y,rotation) of `model` measured under our exact model at lambda against a
+// reference state: displacement error max_k |g_k - g_k^ref| / max_k |g_k^ref - G_k|, rotation error
+// max |alpha - alpha_ref|, reaction error |R - R_ref| / |R_ref| (R from the state), relative residual.
+struct StateError {
+  double displacement = 0, rotation = 0, reaction = 0, residual = 0, reaction_value = 0;
+  int contacts = 0;  // active contacts at the state
+};
+std::vector<double> read_unknowns(const std::filesystem::path& state_csv, const assembly::Model& model);
+StateError state_error(const assembly::Model& model, const std::vector<double>& u, double lambda,
+                       const std::vector<double>& u_ref, double reaction_ref);
+
+// One timed run of a work-precision sweep: whose, at which setting, its seconds (whole process, median
+// of 3 when under 10 s), the state file it ended at (lambda = 1) and its iterations (NaN: not known).
+struct TimedRun {
+  std::string method;
+  double setting = 0, seconds = 0, iterations = 0;
+  std::filesystem::path state;
+};
+// The median of three whole-process runs when the first takes under this, one run otherwise.
+inline constexpr double repeat_below_seconds = 10;
+// wp_peers.cpp: "" when the peer can run, else the line that says what is missing and how to install it.
+std::string peer_missing(const std::string& peer, const WorkPrecisionOptions& options);
+// The scipy Newton of bench/peers over tolerances 1e-2 ... 1e-10 at `lambdas`, on the model of run folder
+// `model_run`; stops a sweep after a run over options.budget seconds.
+std::vector<TimedRun> run_scipy(const WorkPrecisionOptions& options, const std::filesystem::path& model_run,
+                                const std::filesystem::path& work, const std::vector<double>& lambdas);
+// YADE's damped dynamics, one process per repetition; a TimedRun per unbalanced-force threshold reached.
+std::vector<TimedRun> run_yade(const WorkPrecisionOptions& options, const std::filesystem::path& model_run,
+                               const std::filesystem::path& work);
 
 // "lagrain: WHAT" on stderr: the one line of a failure.
 void error_line(const std::string& what);
