@@ -77,7 +77,7 @@ TEST_CASE("ScipyNewtonPeerSolvesTheExactModelOfLagrain", "[work-precision][peers
 
 TEST_CASE("WorkPrecisionAtTheSmallestSizeWithOurMethods", "[work-precision]") {
   const TempDir dir;
-  const auto r = lagrain::testing::run_binary(dir, "work-precision --sizes 20x10 --out out --work work");
+  const auto r = lagrain::testing::run_binary(dir, "work-precision --sizes 20x10 --repeats 1 --out out --work work");
   INFO(r.out << r.err);
   REQUIRE(r.status == 0);
   const auto csv = lagrain::io::read_csv(dir.path / "out" / "work-precision-20x10.csv");

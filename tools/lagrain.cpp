@@ -67,6 +67,8 @@ int main(int argc, char** argv) {
       ->capture_default_str()->check(CLI::PositiveNumber);
   wp->add_option("--yade-seconds", wp_options.yade_seconds, "with --sizes: YADE stops at this wall time")
       ->capture_default_str()->check(CLI::PositiveNumber);
+  wp->add_option("--repeats", wp_options.repeats, "with --sizes: runs under 10 s are timed this many times (median)")
+      ->capture_default_str()->check(CLI::Range(1, 100));
   wp->add_option("--threads", wp_options.threads, "with --sizes: threads of our runs and of YADE")
       ->capture_default_str()->check(CLI::Range(1, 4096));
   auto* dia = cli.add_subcommand("diagram", "trace the primary path and both halves of every new branch met");

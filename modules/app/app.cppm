@@ -65,6 +65,7 @@ struct WorkPrecisionOptions {
   double budget = 300;              // a run longer than this (seconds) ends its sweep: the rest is skipped
   double yade_seconds = 900;        // YADE stops at this wall time whatever threshold it reached
   int threads = 1;                  // threads of our runs (YADE -j the same; scipy is single-threaded)
+  int repeats = 3;                  // runs under 10 s are timed this many times (median); 1 for a quick look
   bool quiet = false;               // no table on stdout
 };
 int work_precision_sizes(const WorkPrecisionOptions& options);

@@ -80,7 +80,7 @@ std::vector<TimedRun> run_scipy(const WorkPrecisionOptions& o, const fs::path& m
                                         "--out", dir.string(), "--lambdas", join(lambdas), "--tolerance",
                                         output::number(tol)};
     std::vector<double> times;
-    for (int r = 0; r < 3; ++r) {
+    for (int r = 0; r < o.repeats; ++r) {
       const auto p = run_process(argv, dir / "log.txt", 1);
       if (p.status != 0)
         throw std::runtime_error(fmt::format("scipy_newton at tolerance {:g} exited with {}: see {}", tol, p.status,
@@ -101,7 +101,7 @@ std::vector<TimedRun> run_yade(const WorkPrecisionOptions& o, const fs::path& mo
   // Per threshold: the seconds of each repetition, from the fork to YADE's own timestamp at it.
   std::map<int, std::vector<double>> seconds;
   std::map<int, double> iterations;
-  for (int r = 0; r < 3; ++r) {
+  for (int r = 0; r < o.repeats; ++r) {
     fs::remove_all(dir);
     fs::create_directories(dir);
     const std::vector<std::string> argv{"yade", "-n", "-x", fmt::format("-j{}", o.threads),

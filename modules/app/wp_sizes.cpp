@@ -102,7 +102,7 @@ TimedRun run_ours(const WorkPrecisionOptions& o, const Size& z, const fs::path& 
   const std::vector<std::string> argv{o.program, "run", scene.string(), "--out", dir.string(), "--no-frames",
                                       "--threads", std::to_string(o.threads)};
   std::vector<double> times;
-  for (int r = 0; r < 3; ++r) {
+  for (int r = 0; r < o.repeats; ++r) {
     const auto p = run_process(argv, dir.string() + ".log", o.threads);
     if (p.status != 0)
       throw std::runtime_error(fmt::format("{} at {:g} on {} exited with {}: see {}.log", method, setting, z.name,
@@ -115,6 +115,8 @@ TimedRun run_ours(const WorkPrecisionOptions& o, const Size& z, const fs::path& 
   for (const auto& row : rows) its += row.iterations;
   return {method, setting, io::median(times), its, dir / "states" / (output::step_name(rows.back().step) + ".csv")};
 }
+
+constexpr double chart_floor = 1e-16;
 
 struct Row {
   TimedRun run;
@@ -205,12 +207,13 @@ int work_precision_sizes(const WorkPrecisionOptions& o) {
       chart.title = fmt::format("shear {} ({} grains): final state against Riks at tolerance 1e-12", z.name,
                                 model.grains.size());
       chart.xlabel = "seconds, whole process (median of 3 when under 10 s)";
-      chart.ylabel = "displacement error max|u - u_ref| / max|u_ref|";
+      chart.ylabel = "displacement error max|u - u_ref| / max|u_ref| (0 drawn at 1e-16)";
       chart.log_x = chart.log_y = true;
       for (const auto& m : methods) {
         render::Series series = series_of(m);
         for (const auto& r : rows)
-          if (r.run.method == m) series.x.push_back(r.run.seconds), series.y.push_back(r.error.displacement);
+          if (r.run.method == m)  // 0 (the reference's very state) drawn at the floor: a log axis has no 0
+            series.x.push_back(r.run.seconds), series.y.push_back(std::max(r.error.displacement, chart_floor));
         chart.series.push_back(std::move(series));
         to_target[m].push_back({static_cast<double>(model.grains.size()), seconds_to(rows, m, 1e-6)});
       }
