@@ -9,6 +9,7 @@ module;
 #include <cstdio>
 #include <cstdlib>
 #include <exception>
+#include <stdexcept>
 #include <filesystem>
 #include <limits>
 #include <map>
@@ -150,6 +151,7 @@ int work_precision_sizes(const WorkPrecisionOptions& o) {
     for (const auto& s : our_sweeps()) methods.push_back(s.method);
     for (const auto& p : peers) methods.push_back(p == "scipy" ? "scipy_tolerance" : "yade_unbalanced");
     std::map<std::string, std::vector<std::pair<double, double>>> to_target;  // method -> (grains, seconds)
+    int failures = 0;
     for (const auto& z : sizes) {
       const fs::path dir = work / z.name;
       // The reference: Riks at tolerance 1e-12 in five steps; its model/ is every peer's input too.
@@ -177,22 +179,35 @@ int work_precision_sizes(const WorkPrecisionOptions& o) {
         std::fflush(stdout);
         rows.push_back({r, e});
       };
-      for (const auto& sweep : our_sweeps())
-        for (const double v : sweep.settings) {
-          const TimedRun r = run_ours(o, z, dir / fmt::format("{}-{:g}", sweep.method, v), sweep.method, v, sweep.keys(v));
-          measure(r);
-          if (r.seconds > o.budget) {
-            std::printf("%-18s the rest of the sweep skipped: %.1f s is over the budget of %g s\n", sweep.method.c_str(),
-                        r.seconds, o.budget);
-            break;
-          }
+      // A run that fails is said, counted and ends its sweep; the other sweeps and sizes go on.
+      auto guarded = [&](const std::string& what, auto&& body) {
+        try {
+          body();
+        } catch (const std::runtime_error& e) {
+          error_line(fmt::format("{} on {}: {}", what, z.name, e.what()));
+          ++failures;
         }
+      };
+      for (const auto& sweep : our_sweeps())
+        guarded(sweep.method, [&] {
+          for (const double v : sweep.settings) {
+            const TimedRun r = run_ours(o, z, dir / fmt::format("{}-{:g}", sweep.method, v), sweep.method, v, sweep.keys(v));
+            measure(r);
+            if (r.seconds > o.budget) {
+              std::printf("%-18s the rest of the sweep skipped: %.1f s is over the budget of %g s\n",
+                          sweep.method.c_str(), r.seconds, o.budget);
+              break;
+            }
+          }
+        });
       // The peers know no contact: on a scene where it acts they would solve another problem.
       if (!peers.empty() && contacts > 0) std::printf("peers skipped: the reference has active contacts\n");
       for (const auto& p : contacts > 0 ? std::vector<std::string>{} : peers)
-        for (const auto& r : p == "scipy" ? run_scipy(o, dir / "reference", dir, {0.2, 0.4, 0.6, 0.8, 1.0})
-                                          : run_yade(o, dir / "reference", dir))
-          measure(r);
+        guarded("peer " + p, [&] {
+          for (const auto& r : p == "scipy" ? run_scipy(o, dir / "reference", dir, {0.2, 0.4, 0.6, 0.8, 1.0})
+                                            : run_yade(o, dir / "reference", dir))
+            measure(r);
+        });
 
       std::string csv = "method,setting,seconds,displacement_error,rotation_error,reaction_error,residual,iterations,"
                         "grains,contacts\n";
@@ -251,7 +266,7 @@ int work_precision_sizes(const WorkPrecisionOptions& o) {
     io::write_atomic(out / "work-precision-sizes.csv", csv);
     render::write_chart(out / "work-precision-sizes", chart, 1280, 720);
     std::printf("wrote %s and .{png,svg,pdf}\n", (out / "work-precision-sizes.csv").c_str());
-    return 0;
+    return failures == 0 ? 0 : 1;
   } catch (const InvalidInput& e) {
     error_line(e.what());
     return 2;
