@@ -261,6 +261,7 @@ int work_precision_sizes(const WorkPrecisionOptions& o) {
       std::printf("  %-18s%s; exponent %s\n", m.c_str(), line.c_str(),
                   std::isfinite(p) ? fmt::format("{:.2f}", p).c_str() : "- (fewer than two sizes)");
       if (std::isfinite(p)) series.name += fmt::format(" (exponent {:.2f})", p);
+      else if (n == 0) series.name += " (1e-6 not reached)";
       chart.series.push_back(std::move(series));
     }
     io::write_atomic(out / "work-precision-sizes.csv", csv);
