@@ -41,6 +41,21 @@ pkg_check_modules(cairo REQUIRED IMPORTED_TARGET cairo cairo-svg cairo-pdf cairo
 find_path(CHOLMOD_INCLUDE_DIR cholmod.h PATH_SUFFIXES suitesparse REQUIRED)
 find_library(CHOLMOD_LIBRARY cholmod REQUIRED)
 find_library(SUITESPARSECONFIG_LIBRARY suitesparseconfig REQUIRED)
+# The distributed factorisation (issue 15): MUMPS (Debian libmumps-dev, its MPI build) over Open MPI.
+# ON when both are found; OFF builds modules/linalg/no_mumps.cpp instead, which refuses "mumps".
+set(MPI_CXX_SKIP_MPICXX ON)  # the C interface only: no libmpi_cxx
+find_package(MPI COMPONENTS CXX)
+find_path(MUMPS_INCLUDE_DIR dmumps_c.h)
+find_library(MUMPS_LIBRARY dmumps)
+find_library(MUMPS_COMMON_LIBRARY mumps_common)
+set(LAGRAIN_MUMPS_FOUND OFF)
+if(MPI_CXX_FOUND AND MUMPS_INCLUDE_DIR AND MUMPS_LIBRARY AND MUMPS_COMMON_LIBRARY)
+  set(LAGRAIN_MUMPS_FOUND ON)
+endif()
+option(LAGRAIN_MUMPS "The mumps factorisation over MPI ([path] factorization = \"mumps\", mpirun)" ${LAGRAIN_MUMPS_FOUND})
+if(LAGRAIN_MUMPS AND NOT LAGRAIN_MUMPS_FOUND)
+  message(FATAL_ERROR "LAGRAIN_MUMPS=ON but MPI or MUMPS was not found (Debian: libmumps-dev libopenmpi-dev)")
+endif()
 
 # The data flow, one module each: scene -> geometry -> energies -> (linalg) -> assembly
 # -> continuation -> output / render; below them io (files) and the options of the algorithms,
@@ -57,6 +72,7 @@ target_sources(lagrain_core PUBLIC FILE_SET CXX_MODULES BASE_DIRS modules FILES
   modules/energies/energies.cppm
   modules/energies/contact.cppm
   modules/linalg/linalg.cppm
+  modules/linalg/mumps.cppm
   modules/assembly/assembly.cppm
   modules/continuation/types.cppm
   modules/continuation/tracer.cppm
@@ -71,8 +87,19 @@ target_sources(lagrain_core PUBLIC FILE_SET CXX_MODULES BASE_DIRS modules FILES
 )
 # Module implementation units (module lagrain.X;) beside their interfaces.
 file(GLOB LAGRAIN_IMPL CONFIGURE_DEPENDS modules/*/*.cpp)
+# One of the two definitions of the MUMPS backend: the real one, or the one that refuses it.
+if(LAGRAIN_MUMPS)
+  list(REMOVE_ITEM LAGRAIN_IMPL ${CMAKE_SOURCE_DIR}/modules/linalg/no_mumps.cpp)
+else()
+  list(REMOVE_ITEM LAGRAIN_IMPL ${CMAKE_SOURCE_DIR}/modules/linalg/mumps.cpp ${CMAKE_SOURCE_DIR}/modules/linalg/mpi.cpp)
+endif()
 target_sources(lagrain_core PRIVATE ${LAGRAIN_IMPL})
 target_include_directories(lagrain_core PRIVATE ${CHOLMOD_INCLUDE_DIR})
+if(LAGRAIN_MUMPS)
+  # MPI's C interface only (FindMPI's CXX target would link the deprecated C++ bindings too).
+  target_include_directories(lagrain_core PRIVATE ${MUMPS_INCLUDE_DIR} ${MPI_CXX_HEADER_DIR} ${MPI_CXX_COMPILER_INCLUDE_DIRS})
+  target_link_libraries(lagrain_core PUBLIC ${MUMPS_LIBRARY} ${MUMPS_COMMON_LIBRARY} ${MPI_mpi_LIBRARY})
+endif()
 target_link_libraries(lagrain_core PUBLIC
   Eigen3::Eigen OpenMP::OpenMP_CXX fmt::fmt PNG::PNG tomlplusplus::tomlplusplus PkgConfig::osmesa PkgConfig::cairo
   ${CHOLMOD_LIBRARY} ${SUITESPARSECONFIG_LIBRARY} Ceres::ceres)
@@ -91,6 +118,11 @@ target_compile_definitions(lagrain_tests PRIVATE LAGRAIN_SOURCE_DIR="${CMAKE_SOU
   LAGRAIN_BINARY="$<TARGET_FILE:lagrain>")
 add_dependencies(lagrain_tests lagrain)
 catch_discover_tests(lagrain_tests WORKING_DIRECTORY ${CMAKE_BINARY_DIR})
+# The hidden [.mpi] tests run lagrain under mpirun -n 2 (issue 15): one CTest test, not discovered.
+if(LAGRAIN_MUMPS)
+  target_compile_definitions(lagrain_tests PRIVATE LAGRAIN_MPIEXEC="${MPIEXEC_EXECUTABLE}")
+  add_test(NAME mpi_paths COMMAND lagrain_tests "[.mpi]" WORKING_DIRECTORY ${CMAKE_BINARY_DIR})
+endif()
 
 if(LAGRAIN_FUZZ)
   foreach(target fuzz_scene fuzz_checkpoint)

@@ -1,4 +1,5 @@
-// lagrain.linalg against a dense Gaussian elimination written here: every backend solves the same
+// lagrain.linalg against a dense Gaussian elimination written here: every backend (MUMPS too, in a
+// build with it) solves the same
 // systems, an indefinite matrix goes from the supernodal Cholesky to LDL^T (two factorisations,
 // both timed), the inertia of a matrix whose eigenvalues are known in closed form, and the
 // singular and not-factorised statuses.
@@ -14,7 +15,12 @@ using linalg::Backend;
 
 namespace {
 
-constexpr Backend kAll[] = {Backend::automatic, Backend::supernodal, Backend::simplicial, Backend::eigen};
+// Every backend of this build (MUMPS on this process alone: its own tests run it on more ranks).
+const std::vector<Backend> kAll = [] {
+  std::vector<Backend> all{Backend::automatic, Backend::supernodal, Backend::simplicial, Backend::eigen};
+  if (linalg::mumps_built()) all.push_back(Backend::mumps);
+  return all;
+}();
 
 // Upper triangle of a dense symmetric matrix, in compressed columns.
 linalg::SymmetricMatrix sparse(const std::vector<std::vector<double>>& A) {

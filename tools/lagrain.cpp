@@ -1,6 +1,7 @@
 // lagrain — the command line.
 //   lagrain run SCENE.toml --out DIR [--no-frames] [--vtk] [--threads N]   trace the equilibrium path, write DIR
-//   lagrain bench [--step | --load] [--threads N]     timings per Newton iteration (see README)
+//   lagrain bench [--step | --load | --factorizations] [--threads N]   timings per Newton iteration (see README)
+//   mpirun -n N lagrain run ...                      the path on rank 0, MUMPS's factorisation on all N
 //   lagrain gallery [--dir gallery] [--work out/gallery]   run every gallery scene, write gallery/images
 //   lagrain work-precision [--scene S] [--out DIR]    seconds against error of each method
 //   lagrain diagram SCENE.toml --out DIR [--no-frames] [--max-branches N]   the whole bifurcation diagram
@@ -42,6 +43,9 @@ int main(int argc, char** argv) {
   bench->add_flag("--step", bench_options.step, "time one whole Riks step instead (e.g. --sizes 1000 for 10^6 grains)");
   bench->add_flag("--load", bench_options.load, "time one static state quiet and beside two busy loops instead "
                   "(default sizes 100 316, 3 repeats)");
+  bench->add_flag("--factorizations", bench_options.factorizations, "time and memory per MPI rank of one factorisation "
+                  "by CHOLMOD (rank 0), MUMPS on rank 0 alone and MUMPS on every rank (default sizes 316 1000, 3 repeats; "
+                  "under mpirun -n N)");
   bench->add_option("--threads", bench_options.threads, "threads of every parallel part (default: the cores available)")
       ->check(CLI::Range(1, 4096));
   auto* gallery = cli.add_subcommand("gallery", "run every gallery scene and write its pictures into gallery/images");
@@ -86,7 +90,11 @@ int main(int argc, char** argv) {
   } catch (const CLI::ParseError& e) {
     return cli.exit(e) == 0 ? 0 : 2;
   }
+  if (!*run && !*bench)
+    if (const int refused = app::one_process(cli.get_subcommands().front()->get_name())) return refused;
   if (*bench && bench_options.load && bench->count("--repeats") == 0) bench_options.repeats = 3;
+  if (*bench && bench_options.factorizations && bench->count("--repeats") == 0) bench_options.repeats = 3;
+  if (*bench && bench_options.factorizations && bench->count("--sizes") == 0) bench_options.sides = {316, 1000};
   if (*bench) return app::bench(bench_options);
   if (*gallery) return app::gallery(gallery_dir, work_dir);
   if (*wp) return app::work_precision(wp_scene, wp_out);

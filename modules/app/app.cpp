@@ -84,12 +84,19 @@ bool load(const std::string& scene_file, scene::Scene& sc, assembly::Model& mode
   return false;
 }
 
-int run(const std::string& scene_file, const std::string& out_dir, const RunOptions& options) {
+namespace {
+
+int run_here(const std::string& scene_file, const std::string& out_dir, const RunOptions& options) {
   const bool quiet = options.quiet;
   // 1. Read and validate everything before touching the output folder.
   scene::Scene sc;
   assembly::Model model;
   if (!load(scene_file, sc, model)) return 2;
+  if (sc.path.factorization == scene::Factorization::mumps && !linalg::mumps_built()) {
+    error_line(fmt::format("{}: key 'path.factorization': \"mumps\" asked for, but this lagrain was built without "
+                           "MUMPS (install libmumps-dev and libopenmpi-dev, then tools/setup)", sc.file.string()));
+    return 2;
+  }
   const bool frames = sc.render.frames && options.frames;
   const bool vtk = sc.output.vtk || options.vtk;
   linalg::use_threads(options.threads > 0 ? options.threads : sc.path.threads);
@@ -169,6 +176,12 @@ int run(const std::string& scene_file, const std::string& out_dir, const RunOpti
   }
 }
 
+}  // namespace
+
+int run(const std::string& scene_file, const std::string& out_dir, const RunOptions& options) {
+  return on_ranks(scene_file, [&] { return run_here(scene_file, out_dir, options); });
+}
+
 namespace {
 
 // Peak resident memory of this process so far (Linux VmHWM), in MiB.
@@ -208,6 +221,11 @@ double seconds(Clock::time_point a, Clock::time_point b) { return std::chrono::d
 }  // namespace
 
 int bench(const BenchOptions& o) {
+  if (o.factorizations) {
+    // The serving ranks share this machine's cores with rank 0 (which sets its own per solver).
+    linalg::use_threads(std::max(1, linalg::available_cores() / linalg::launched_ranks()));
+    return on_ranks("", [&] { return bench_factorizations(o); });
+  }
   const linalg::Threads threads = linalg::use_threads(o.threads);
   if (o.load) return bench_load(o, threads);
   std::vector<int> sides = o.sides.empty() ? std::vector<int>{10, 100, 316} : o.sides;

@@ -2,6 +2,7 @@
 // the data flow, the only module that sees all the others.
 module;
 #include <filesystem>
+#include <functional>
 #include <stdexcept>
 #include <string>
 #include <vector>
@@ -33,10 +34,15 @@ struct BenchOptions {
   bool step = false;           // time one whole Riks step instead of one Newton iteration
   int threads = 0;             // --threads; 0: the cores available
   bool load = false;           // --load: one static state quiet and beside two busy loops instead
+  bool factorizations = false; // --factorizations: CHOLMOD and MUMPS on 1 and on every MPI rank, time and memory per rank
 };
 
 // `lagrain bench`: per-iteration timings of each linear solver, or of one whole step.
 int bench(const BenchOptions& options);
+
+// Commands other than run and bench are one process: under an MPI launcher with more than one rank
+// they are refused (one line, from rank 0) and this returns 2; otherwise 0.
+int one_process(const std::string& command);
 
 // `lagrain gallery`: runs every gallery_dir/*.toml (sorted) as `run` does into work_dir/<name>/, then
 // writes gallery_dir/images/<name>.png (last frame), <name>-path.png/.svg/.pdf and <name>-anim.png (APNG).
@@ -140,6 +146,13 @@ bool load(const std::string& scene_file, scene::Scene& sc, assembly::Model& mode
 scene::Scene sheared(int side);
 // `lagrain bench --load` (load.cpp): one static state, quiet and beside two busy loops, interleaved.
 int bench_load(const BenchOptions& options, const linalg::Threads& threads);
+// `lagrain bench --factorizations` (bench_factor.cpp): one factorisation per solver and size, per rank.
+int bench_factorizations(const BenchOptions& options);
+
+// A command under MPI (ranks.cpp): with more than one rank, rank 0 runs `command` once every rank has
+// the same scene text (empty: none to compare) and the others serve its factorisations; each returns
+// rank 0's exit status (2 when the ranks disagree, or when this build has no MPI).
+int on_ranks(const std::string& scene_file, const std::function<int()>& command);
 
 // What the pictures of a run need of each step.
 struct Snapshot {

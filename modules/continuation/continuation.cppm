@@ -34,6 +34,8 @@ Summary describe(const assembly::Model& model, const scene::PathOptions& options
 std::vector<double> free_weights(const assembly::Model& model);
 // f . u over the free unknowns: the displacement the loads work through.
 double load_displacement(const assembly::Model& model, const std::vector<double>& u);
+// The sparse solver's options for [path] factorization (automatic: MUMPS when MPI runs more than one rank).
+linalg::SolverOptions solver_options(const scene::PathOptions& options);
 // The linear-algebra part of a summary: times, counts, the last factor's size and ordering.
 void take_solver_stats(Summary& summary, const linalg::SolverStats& stats);
 

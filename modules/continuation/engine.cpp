@@ -30,7 +30,7 @@ void Tracer::rebuild() {
   if (solver_) past_.add(solver_->stats());
   asm_ = std::make_unique<assembly::Assembler>(m_);
   patterns_seen_ = asm_->patterns();
-  solver_ = std::make_unique<linalg::SparseSolver>();
+  solver_ = std::make_unique<linalg::SparseSolver>(solver_options(o_));
   weight_ = free_weights(m_);
   mode_.clear();
 }

@@ -24,6 +24,9 @@ void PathOptions::validate() const {
     throw OptionError("path.method", fmt::format("unknown method {}", static_cast<int>(method)));
   if (branch != Branch::switch_branch && branch != Branch::stay)
     throw OptionError("path.branch", fmt::format("unknown branch choice {}", static_cast<int>(branch)));
+  if (factorization != Factorization::automatic && factorization != Factorization::cholmod &&
+      factorization != Factorization::mumps)
+    throw OptionError("path.factorization", fmt::format("unknown factorization {}", static_cast<int>(factorization)));
 }
 
 }  // namespace lagrain::continuation

@@ -9,6 +9,8 @@ export namespace lagrain::continuation {
 
 enum class Method { riks, newton, relax };
 enum class Branch { switch_branch, stay };
+// Who factorises K_ff: automatic is CHOLMOD on one process, MUMPS under an MPI launcher with more ranks.
+enum class Factorization { automatic, cholmod, mumps };
 
 struct PathOptions {
   Method method = Method::riks;
@@ -24,6 +26,7 @@ struct PathOptions {
   double relax_tolerance = 1e-6;      // relax: relative residual (as `tolerance`) that ends FIRE at a lambda; in (0, 1)
   int relax_max_iterations = 1000000; // relax: FIRE iterations per lambda before the run fails; >= 1
   int threads = 0;              // threads of every parallel part; 0: the cores available (--threads wins); >= 0
+  Factorization factorization = Factorization::automatic;  // "cholmod" or "mumps" (every MPI rank of the run)
 
   // Throws options::OptionError naming the first bad key ("path.step") and what is wrong with it.
   void validate() const;

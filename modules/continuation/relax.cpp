@@ -24,7 +24,7 @@ constexpr double f_inc = 1.1, f_dec = 0.5, alpha_start = 0.1, f_alpha = 0.99, dt
 class Relaxer {
  public:
   Relaxer(const assembly::Model& model, const scene::PathOptions& options, const Observer& observer)
-      : m_(model), o_(options), observer_(observer), as_(model), mass_(free_weights(model)) {
+      : m_(model), o_(options), observer_(observer), as_(model), solver_(solver_options(options)), mass_(free_weights(model)) {
     summary_ = describe(m_, o_, as_.colours(), "relax");
     summary_.tolerance = o_.relax_tolerance;
     // Stiffest pair, in force per metre (rotational terms per r^2, as the mass of rotations is r^2);

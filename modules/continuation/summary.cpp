@@ -103,11 +103,19 @@ Summary describe(const assembly::Model& model, const scene::PathOptions& options
   s.lambda_end = options.lambda_end;
   s.tolerance = options.tolerance;
   s.initial_step = options.step;
-  s.solver_asked = linalg::backend_name(linalg::SolverOptions{}.backend);  // trace's solvers take the defaults
+  s.solver_asked = linalg::describe(solver_options(options));
   const linalg::Threads threads = linalg::threads();
   s.threads_given = threads.given;
   s.threads_used = threads.used;
   return s;
+}
+
+linalg::SolverOptions solver_options(const scene::PathOptions& options) {
+  linalg::SolverOptions o;
+  const bool many = linalg::ranks().size > 1;
+  if (options.factorization == scene::Factorization::mumps || (options.factorization == scene::Factorization::automatic && many))
+    o.backend = linalg::Backend::mumps;
+  return o;
 }
 
 std::vector<double> free_weights(const assembly::Model& model) {

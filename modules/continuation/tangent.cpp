@@ -75,7 +75,7 @@ Tangent Tracer::bordered_tangent(const Tangent& t0, bool singular) {
     double big = 0;
     for (int j = 0; j < shifted.n; ++j) big = std::max(big, std::abs(shifted.values[shifted.colptr[j + 1] - 1]));
     for (int j = 0; j < shifted.n; ++j) shifted.values[shifted.colptr[j + 1] - 1] += singular_shift * big;  // diagonal: last in its column
-    linalg::SparseSolver fallback;
+    linalg::SparseSolver fallback(solver_options(o_));
     ok = fallback.factorize(shifted) != linalg::FactorStatus::singular &&
          bordered_solve(fallback, t0.u, psi2_ * t0.lambda, z, zl);
   }

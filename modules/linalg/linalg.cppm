@@ -28,6 +28,7 @@ enum class Backend {
   supernodal,  // CHOLMOD supernodal LL^T; an LDL^T on failure (indefinite K)
   simplicial,  // CHOLMOD simplicial LDL^T always
   eigen,       // Eigen's SimplicialLDLT (AMD ordering), for comparison in the benchmark
+  mumps,       // MUMPS multifrontal LDL^T with pivoting over MPI ranks (mumps.cpp); only in a build with MUMPS
 };
 const char* backend_name(Backend b);
 
@@ -36,6 +37,9 @@ struct SolverOptions {
   // A pivot of D with |d| <= zero_pivot * max|d| counts as zero (K singular to working precision):
   // a few ulps of the largest, so round-off of a singular K is not taken for a sign.
   double zero_pivot = 1e-15;
+  // mumps: the MPI ranks that factorise, 0 every rank of the run (rank 0 drives, the others serve),
+  // 1 this process alone.
+  int ranks = 0;
 
   // Throws options::OptionError naming the bad key ("solver.zero_pivot").
   void validate() const;
@@ -104,6 +108,25 @@ int available_cores();
 Threads use_threads(int given);
 // The last setting (before any: the runtime's own).
 Threads threads();
+
+// MPI (mpi.cpp): rank 0 runs the path and drives the factorisation; the other ranks serve it.
+struct Ranks {
+  int rank = 0, size = 1;
+};
+bool mumps_built();      // false in a build without MUMPS (no_mumps.cpp)
+int launched_ranks();    // the ranks an MPI launcher (mpirun, srun) started, from its environment; 1 without
+Ranks start_mpi();       // MPI_Init once (MPI_Finalize at exit); a build without MUMPS: {0, 1}
+Ranks ranks();           // {0, 1} until start_mpi
+// Collective: whether every rank passed the same value (rank 0 learns which first differs: `first_other`).
+bool same_everywhere(unsigned long long value, int* first_other = nullptr);
+// Ranks > 0: executes rank 0's commands until release(status); returns that status.
+int serve();
+// Rank 0: the serving ranks leave serve() with `status` (at most once; nothing on one rank).
+void release(int status);
+// Peak resident memory (VmHWM, MiB) of every rank, on rank 0; reset: start every peak again from now.
+std::vector<double> peak_mib(bool reset);
+// "MUMPS on 2 ranks", "CHOLMOD (automatic)", ...: what factorises with these options.
+std::string describe(const SolverOptions& options);
 
 // Small dense helpers on std::vector<double>.
 double dot(const std::vector<double>& a, const std::vector<double>& b);

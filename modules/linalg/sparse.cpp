@@ -1,5 +1,5 @@
-// lagrain.linalg's sparse solver: CHOLMOD (supernodal LL^T, simplicial LDL^T) and Eigen's LDL^T
-// behind SparseSolver's pimpl, so no importer of lagrain.linalg sees a cholmod type.
+// lagrain.linalg's sparse solver: CHOLMOD (supernodal LL^T, simplicial LDL^T), Eigen's LDL^T and
+// MUMPS (mumps.cpp) behind SparseSolver's pimpl, so no importer of lagrain.linalg sees their types.
 module;
 #include <cholmod.h>
 #include <omp.h>
@@ -14,6 +14,7 @@ module;
 #include <string>
 #include <vector>
 module lagrain.linalg;
+import :mumps;
 
 namespace lagrain::linalg {
 namespace {
@@ -56,10 +57,12 @@ struct SparseSolver::Impl {
   cholmod_dense *x = nullptr, *y = nullptr, *e = nullptr;  // reused solve workspace
   Eigen::SimplicialLDLT<Eigen::SparseMatrix<double>, Eigen::Upper> eigen;
   bool eigen_analysed = false, eigen_factored = false;
+  std::unique_ptr<Mumps> mumps;  // Backend::mumps only
   int negative = 0;
   SolverStats stats;
 
   explicit Impl(SolverOptions o) : options(o) {
+    if (o.backend == Backend::mumps) mumps = std::make_unique<Mumps>(o);  // first: it may throw
     cholmod_start(&common);
     common.print = 0;  // numerics report through FactorStatus, not stdout
     common.quick_return_if_not_posdef = 1;  // an indefinite K goes on to LDL^T at once
@@ -138,6 +141,7 @@ struct SparseSolver::Impl {
 
   FactorStatus factorize(const SymmetricMatrix& A) {
     if (options.backend == Backend::eigen) return factorize_eigen(A);
+    if (mumps) return mumps->factorize(A, stats, negative);
     cholmod_sparse s = view(A);
     if (options.backend == Backend::automatic && !cholesky && !ldlt) {
       cholmod_factor* L = analyze(A, CHOLMOD_AUTO);
@@ -192,7 +196,10 @@ struct SparseSolver::Impl {
       out.assign(b.size(), std::numeric_limits<double>::quiet_NaN());
       return why;
     };
-    if (options.backend == Backend::eigen) {
+    if (mumps) {
+      if (!mumps->factorised()) return fail(SolveStatus::no_factor);
+      if (!mumps->solve(b, out)) return fail(SolveStatus::failed);
+    } else if (options.backend == Backend::eigen) {
       if (!eigen_factored) return fail(SolveStatus::no_factor);
       const Eigen::Map<const Eigen::VectorXd> B(b.data(), static_cast<Eigen::Index>(b.size()));
       out.resize(b.size());
@@ -227,6 +234,7 @@ void SparseSolver::new_pattern() {
   cholmod_free_factor(&impl_->ldlt, &impl_->common);
   impl_->active = nullptr;
   impl_->eigen_analysed = impl_->eigen_factored = false;
+  if (impl_->mumps) impl_->mumps->new_pattern();
 }
 int SparseSolver::negative_eigenvalues() const { return impl_->negative; }
 SolveStatus SparseSolver::solve(const std::vector<double>& b, std::vector<double>& x) { return impl_->solve(b, x); }

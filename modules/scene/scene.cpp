@@ -47,6 +47,7 @@ constexpr Choice<SelectKind> select_kinds[] = {
 constexpr Choice<Method> methods[] = {
     {"riks", Method::riks}, {"newton", Method::newton}, {"relax", Method::relax}};
 constexpr Choice<Branch> branches[] = {{"switch", Branch::switch_branch}, {"stay", Branch::stay}};
+constexpr Choice<Factorization> factorizations[] = {{"cholmod", Factorization::cholmod}, {"mumps", Factorization::mumps}};
 constexpr Choice<ColorField> colors[] = {
     {"energy", ColorField::energy}, {"stretch", ColorField::stretch}, {"bend", ColorField::bend},
     {"slide", ColorField::slide},   {"rotation", ColorField::rotation}};
@@ -208,7 +209,8 @@ void validate_at(const Options& o, const Table& t) {
 // Types here, ranges in PathOptions::validate().
 PathOptions read_path(const Table& t) {
   t.allow({"method", "lambda_end", "step", "max_steps", "tolerance", "max_iterations", "target_iterations",
-           "min_step", "max_step", "branch", "relax_tolerance", "relax_max_iterations", "threads"});
+           "min_step", "max_step", "branch", "relax_tolerance", "relax_max_iterations", "threads",
+           "factorization"});
   PathOptions p;
   t.read("method", p.method, methods);
   t.read("lambda_end", p.lambda_end);
@@ -225,6 +227,7 @@ PathOptions read_path(const Table& t) {
   t.read("relax_tolerance", p.relax_tolerance);
   t.read("relax_max_iterations", p.relax_max_iterations, {});
   t.read("threads", p.threads, {});
+  t.read("factorization", p.factorization, factorizations);
   validate_at(p, t);
   return p;
 }

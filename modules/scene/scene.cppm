@@ -94,6 +94,7 @@ struct Load {
 // their validate()); the scene names them as it always has.
 using continuation::Method;
 using continuation::Branch;
+using continuation::Factorization;
 using continuation::PathOptions;
 using render::ColorField;
 using render::RenderOptions;
