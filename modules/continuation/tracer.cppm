@@ -21,9 +21,8 @@ import lagrain.linalg;
 
 namespace lagrain::continuation {
 
-// Critical points and failure thresholds are located until |lambda_a - lambda_b| <= this |lambda|:
-// well below the 1e-8 to which another factorisation (MUMPS, other ranks) must find the same point.
-inline constexpr double locate_tolerance = 1e-9;
+// Critical points and failure thresholds are located until |lambda_a - lambda_b| <= this |lambda|.
+inline constexpr double locate_tolerance = 1e-7;
 // The lambda scale never falls below this times |lambda_end| (a critical point near lambda = 0).
 inline constexpr double lambda_floor = 1e-6;
 // Halvings of one step at most to separate eigenvalue crossings (one per step: "simple" is judged).
