@@ -64,6 +64,22 @@ int negatives_of_tridiagonal(int n, double d) {
 
 }  // namespace
 
+TEST_CASE("Mumps: the factorization key reads cholmod and mumps and names itself when wrong", "[mumps]") {
+  const std::string head = "[[constraint]]\nselect = \"top\"\nux = 1.0\n[[constraint]]\nselect = \"bottom\"\nux = 0.0\n"
+                           "uy = 0.0\nrotation = 0.0\n[path]\n";
+  CHECK(scene::parse_scene(head, "s.toml").path.factorization == scene::Factorization::automatic);
+  CHECK(scene::parse_scene(head + "factorization = \"cholmod\"\n", "s.toml").path.factorization ==
+        scene::Factorization::cholmod);
+  CHECK(scene::parse_scene(head + "factorization = \"mumps\"\n", "s.toml").path.factorization ==
+        scene::Factorization::mumps);
+  try {
+    scene::parse_scene(head + "factorization = \"petsc\"\n", "s.toml");
+    FAIL("a bad factorization was accepted");
+  } catch (const scene::SceneError& e) {
+    CHECK(std::string(e.what()).find("s.toml:10: key 'path.factorization'") != std::string::npos);
+  }
+}
+
 TEST_CASE("Mumps: a zero diagonal takes 2x2 pivots and the inertia stays exact", "[mumps]") {
   if (!linalg::mumps_built()) {
     CHECK_THROWS_AS(kMumps.validate(), options::OptionError);
