@@ -52,6 +52,11 @@ set(LAGRAIN_MUMPS_FOUND OFF)
 if(MPI_CXX_FOUND AND MUMPS_INCLUDE_DIR AND MUMPS_LIBRARY AND MUMPS_COMMON_LIBRARY)
   set(LAGRAIN_MUMPS_FOUND ON)
 endif()
+# Not in the sanitizer and fuzzing builds by default: Open MPI's MPI_Init leaves allocations that
+# LeakSanitizer reports from unloaded modules (no name to suppress); those builds check the refusal.
+if(LAGRAIN_SANITIZE OR LAGRAIN_FUZZ)
+  set(LAGRAIN_MUMPS_FOUND OFF)
+endif()
 option(LAGRAIN_MUMPS "The mumps factorisation over MPI ([path] factorization = \"mumps\", mpirun)" ${LAGRAIN_MUMPS_FOUND})
 if(LAGRAIN_MUMPS AND NOT LAGRAIN_MUMPS_FOUND)
   message(FATAL_ERROR "LAGRAIN_MUMPS=ON but MPI or MUMPS was not found (Debian: libmumps-dev libopenmpi-dev)")
