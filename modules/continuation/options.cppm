@@ -11,6 +11,8 @@ enum class Method { riks, newton, relax };
 enum class Branch { switch_branch, stay };
 // How the corrector solves its Newton systems (README "Convergence").
 enum class LinearSolver { direct, krylov };
+// Who factorises K_ff: automatic is CHOLMOD on one process, MUMPS under an MPI launcher with more ranks.
+enum class Factorization { automatic, cholmod, mumps };
 
 struct PathOptions {
   Method method = Method::riks;
@@ -37,6 +39,7 @@ struct PathOptions {
   // 1/20-1/35 of a factorisation at 10^4-10^5 grains, so 20 stays below one factorisation; >= 1.
   int krylov_max_iterations = 20;
   int threads = 0;              // threads of every parallel part; 0: the cores available (--threads wins); >= 0
+  Factorization factorization = Factorization::automatic;  // "cholmod" or "mumps" (every MPI rank of the run)
 
   // Throws options::OptionError naming the first bad key ("path.step") and what is wrong with it.
   void validate() const;

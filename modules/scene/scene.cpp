@@ -48,6 +48,7 @@ constexpr Choice<Method> methods[] = {
     {"riks", Method::riks}, {"newton", Method::newton}, {"relax", Method::relax}};
 constexpr Choice<Branch> branches[] = {{"switch", Branch::switch_branch}, {"stay", Branch::stay}};
 constexpr Choice<LinearSolver> linear_solvers[] = {{"direct", LinearSolver::direct}, {"krylov", LinearSolver::krylov}};
+constexpr Choice<Factorization> factorizations[] = {{"cholmod", Factorization::cholmod}, {"mumps", Factorization::mumps}};
 constexpr Choice<ColorField> colors[] = {
     {"energy", ColorField::energy}, {"stretch", ColorField::stretch}, {"bend", ColorField::bend},
     {"slide", ColorField::slide},   {"rotation", ColorField::rotation}};
@@ -210,7 +211,7 @@ void validate_at(const Options& o, const Table& t) {
 PathOptions read_path(const Table& t) {
   t.allow({"method", "lambda_end", "step", "max_steps", "tolerance", "max_iterations", "target_iterations",
            "min_step", "max_step", "branch", "relax_tolerance", "relax_max_iterations", "threads",
-           "linear_solver", "krylov_tolerance", "krylov_max_iterations"});
+           "linear_solver", "krylov_tolerance", "krylov_max_iterations", "factorization"});
   PathOptions p;
   t.read("method", p.method, methods);
   t.read("lambda_end", p.lambda_end);
@@ -230,6 +231,7 @@ PathOptions read_path(const Table& t) {
   t.read("linear_solver", p.linear_solver, linear_solvers);
   t.read("krylov_tolerance", p.krylov_tolerance);
   t.read("krylov_max_iterations", p.krylov_max_iterations, {});
+  t.read("factorization", p.factorization, factorizations);
   validate_at(p, t);
   return p;
 }

@@ -95,6 +95,7 @@ struct Load {
 using continuation::Method;
 using continuation::Branch;
 using continuation::LinearSolver;
+using continuation::Factorization;
 using continuation::PathOptions;
 using render::ColorField;
 using render::RenderOptions;
