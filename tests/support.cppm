@@ -14,6 +14,7 @@ module;
 #include <functional>
 #include <optional>
 #include <string>
+#include <utility>
 #include <vector>
 export module lagrain.testing;
 import lagrain.scene;
@@ -49,6 +50,38 @@ inline scene::Constraint constrain(scene::SelectKind kind, std::vector<long> ids
 
 // The scenes' most common constraint, as TOML: the bottom row clamped (a fixture shared, not retyped).
 inline const std::string clamped_bottom = "[[constraint]]\nselect = \"bottom\"\nux = 0.0\nuy = 0.0\nrotation = 0.0\n";
+
+// A 24 x 12 hexagonal membrane, heterogeneous, sheared under a prescribed top height with small even
+// steps: slide failures form a band whose grains jam into contacts, and near lambda = 0.72 a failure's
+// stiffness ramp meets a fold (descent). Long enough to be caught mid-path (test_resume) and a
+// re-check of contact and failure together (test_run_folder).
+inline const std::string jammed_band = R"(
+[grains]
+lattice = "hexagonal"
+nx = 24
+ny = 12
+[interactions.scatter]
+fields = ["a", "b", "c"]
+amplitude = 0.5
+seed = 3
+[failure]
+slide = 0.06
+[failure.scatter]
+fields = ["slide"]
+amplitude = 0.4
+seed = 5
+)" + clamped_bottom + R"([[constraint]]
+select = "top"
+ux = 2.0
+uy = 0.0
+rotation = 0.0
+[path]
+step = 0.004
+max_step = 1
+max_steps = 2000
+[render]
+frames = false
+)";
 
 // A scratch folder of this test process: concurrent test processes (ctest -j, two checkouts on one
 // machine) never share one.
@@ -147,15 +180,16 @@ inline Traced trace_all(const assembly::Model& m, const scene::PathOptions& o) {
 struct Check {
   double relative_residual = 0;            // |r_f| / max(|s_p|, |lambda f|, tiny), recomputed
   double energy = 0, stretch = 0, bend = 0, slide = 0, contact = 0, reaction = 0;
-  int contacts = 0;                        // active contacts (overlap > 0)
+  int contacts = 0;                        // active contacts (overlap beyond round-off)
   double max_force = 0;                    // largest |dE/du| over all unknowns, free or not
 };
 
 // Re-evaluates a state (all 3n unknowns) from the pair law alone: forces summed pair by pair,
 // loads subtracted, the residual on free components, reactions on prescribed ones.
 // Pairs with active[p] == 0 (failed) are left out; an empty mask means all. With model.contact, every
-// two grains no active pair joins push apart by k (r_i + r_j - |d|) along d where they overlap
-// (all pairs of grains tried: independent of the assembler's cell grid).
+// two grains no active pair joins push apart by k (r_i + r_j - |d| - e) along d where they overlap by
+// more than e = energies::contact_round_off (r_i + r_j) (all pairs of grains tried: independent of
+// the assembler's cell grid).
 inline Check check_state(const assembly::Model& m, const std::vector<double>& u, double lambda,
                          const std::vector<char>& active = {}) {
   std::vector<double> force(m.dofs(), 0.0);
@@ -183,11 +217,12 @@ inline Check check_state(const assembly::Model& m, const std::vector<double>& u,
         if (std::find(joined[i].begin(), joined[i].end(), static_cast<int>(j)) != joined[i].end()) continue;
         const double dx = (m.grains[j].x - m.grains[i].x) + (u[3 * j] - u[3 * i]);
         const double dy = (m.grains[j].y - m.grains[i].y) + (u[3 * j + 1] - u[3 * i + 1]);
-        const double L = std::hypot(dx, dy), overlap = m.grains[i].radius + m.grains[j].radius - L;
-        if (!(overlap > 0)) continue;
+        const double sum = m.grains[i].radius + m.grains[j].radius, L = std::hypot(dx, dy);
+        const double beyond = sum - L - energies::contact_round_off * sum;  // the overlap beyond round-off
+        if (!(beyond > 0)) continue;
         ++c.contacts;
-        c.contact += 0.5 * m.contact_stiffness * overlap * overlap;
-        const double f = m.contact_stiffness * overlap / L;  // dE/du: the overlap grows as i moves along +d
+        c.contact += 0.5 * m.contact_stiffness * beyond * beyond;
+        const double f = m.contact_stiffness * beyond / L;  // dE/du: the overlap grows as i moves along +d
         force[3 * i] += f * dx, force[3 * i + 1] += f * dy;
         force[3 * j] -= f * dx, force[3 * j + 1] -= f * dy;
       }
@@ -266,6 +301,64 @@ inline std::string first_false_step(const assembly::Model& m, const std::vector<
              " negative eigenvalues reported, the dense eigen-solve gives " + std::to_string(below);
   }
   return "";
+}
+
+// The inertia (negative, zero) of a dense symmetric matrix by a symmetric indefinite LDL^T with
+// Bunch-Kaufman pivoting (1x1 and 2x2 pivots, backward stable), Sylvester's law on D: a third of
+// the work of an eigen-solve, independent of CHOLMOD. A pivot block is zero when every entry left
+// in its column is.
+inline std::pair<int, int> dense_inertia(std::vector<std::vector<double>> A) {
+  const int n = static_cast<int>(A.size());
+  const double alpha = (1 + std::sqrt(17.0)) / 8;
+  const auto swap = [&](int i, int j) {  // the same permutation of rows and columns
+    std::swap(A[i], A[j]);
+    for (auto& row : A) std::swap(row[i], row[j]);
+  };
+  int negative = 0, zero = 0;
+  for (int k = 0; k < n;) {
+    int r = k;
+    double colmax = 0;
+    for (int i = k + 1; i < n; ++i)
+      if (std::abs(A[i][k]) > colmax) colmax = std::abs(A[i][k]), r = i;
+    const double akk = std::abs(A[k][k]);
+    if (std::max(akk, colmax) == 0) {
+      ++zero, ++k;
+      continue;
+    }
+    int size = 1;
+    if (akk < alpha * colmax) {
+      double rowmax = 0;
+      for (int j = k; j < n; ++j)
+        if (j != r) rowmax = std::max(rowmax, std::abs(A[r][j]));
+      if (akk * rowmax >= alpha * colmax * colmax) {
+      } else if (std::abs(A[r][r]) >= alpha * rowmax) {
+        swap(k, r);
+      } else {
+        swap(k + 1, r);
+        size = 2;
+      }
+    }
+    if (size == 1) {
+      const double d = A[k][k];
+      negative += d < 0;  // d != 0: the pivot rule never takes a zero
+      for (int i = k + 1; i < n; ++i) {
+        const double l = A[i][k] / d;
+        if (l != 0)
+          for (int j = k + 1; j < n; ++j) A[i][j] -= l * A[k][j];
+      }
+    } else {
+      const double a = A[k][k], b = A[k + 1][k], c = A[k + 1][k + 1], det = a * c - b * b;
+      negative += det < 0 ? 1 : a + c < 0 ? 2 : 0;  // det < 0: one eigenvalue of each sign
+      zero += det == 0;
+      for (int i = k + 2; i < n; ++i) {
+        // [l0 l1] = [A(i,k) A(i,k+1)] D^-1
+        const double l0 = (A[i][k] * c - A[i][k + 1] * b) / det, l1 = (A[i][k + 1] * a - A[i][k] * b) / det;
+        for (int j = k + 2; j < n; ++j) A[i][j] -= l0 * A[k][j] + l1 * A[k + 1][j];
+      }
+    }
+    k += size;
+  }
+  return {negative, zero};
 }
 
 // A grain-by-grain mirror image check: how far the state of a chain laid out symmetrically about

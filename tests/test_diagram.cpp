@@ -150,6 +150,10 @@ TEST_CASE("TheDeepArchsDiagramHasBothAsymmetricHalvesRejoiningItsSymmetricPath")
   for (int b : {1, 2}) {
     REQUIRE(table[b][1] == "0");
     REQUIRE(table[b][7].starts_with("rejoined branch 0"));  // at the symmetric path's second bifurcation
+    // The branch's own summary says the same, not "stopped".
+    const std::string summary = testing::read(out / table[b][8] / "summary.txt");
+    INFO(summary);
+    REQUIRE(summary.find("\nTermination: rejoined — " + table[b][7]) != std::string::npos);
   }
   const auto m = assembly::build_model(scene::load_scene(scene));
   const auto plus = branch(out / table[1][8]), minus = branch(out / table[2][8]);

@@ -26,36 +26,6 @@ extern char** environ;
 
 namespace {
 
-// Long enough to be caught mid-path: a sheared, scattered membrane with small even steps, whose
-// bonds fail along the way (so pins and broken pairs are part of what is resumed).
-const std::string kScene = R"(
-[grains]
-lattice = "hexagonal"
-nx = 24
-ny = 12
-[interactions.scatter]
-fields = ["a", "b", "c"]
-amplitude = 0.5
-seed = 3
-[failure]
-slide = 0.06
-[failure.scatter]
-fields = ["slide"]
-amplitude = 0.4
-seed = 5
-)" + lagrain::testing::clamped_bottom + R"([[constraint]]
-select = "top"
-ux = 2.0
-uy = 0.0
-rotation = 0.0
-[path]
-step = 0.004
-max_step = 1
-max_steps = 2000
-[render]
-frames = false
-)";
-
 using testing::read;
 
 int lines(const fs::path& f) {
@@ -128,7 +98,7 @@ TEST_CASE("AKilledRunResumedWritesWhatTheUninterruptedRunWrites") {
   fs::remove_all(dir);
   fs::create_directories(dir);
   const fs::path scene = dir / "scene.toml";
-  std::ofstream(scene) << kScene;
+  std::ofstream(scene) << testing::jammed_band;  // long enough to catch mid-path, with failures
   REQUIRE(app::run(scene.string(), (dir / "whole").string(), {.quiet = true}) == 0);
   const int total = lines(dir / "whole" / "path.csv") - 1;
   REQUIRE(total > 100);
@@ -150,7 +120,7 @@ TEST_CASE("CtrlCStopsAfterTheCurrentStepAndTheRunCanBeResumed") {
   fs::remove_all(dir);
   fs::create_directories(dir);
   const fs::path scene = dir / "scene.toml";
-  std::ofstream(scene) << kScene;
+  std::ofstream(scene) << testing::jammed_band;
   REQUIRE(app::run(scene.string(), (dir / "whole").string(), {.quiet = true}) == 0);
   const int status = interrupt_run(scene, dir / "stopped", 40, SIGINT);
   REQUIRE(WIFEXITED(status));

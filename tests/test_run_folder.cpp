@@ -8,11 +8,12 @@
 #include <filesystem>
 #include <fstream>
 #include <map>
+#include <random>
+#include <utility>
 #include <sstream>
 #include <string>
 #include <vector>
 import lagrain.energies;
-import lagrain.linalg;
 import lagrain.app;
 import lagrain.io;
 import lagrain.testing;
@@ -57,7 +58,7 @@ fs::path write_scene(const std::string& name, const std::string& text) {
 // alone: pairs not yet failed (model/broken.csv) plus every two grains no such pair joins that overlap
 // (all pairs of grains tried, not the program's cell grid), with contact stiffness k. Checks
 // equilibrium, energies, reaction, the contact columns, that no such two grains come closer than
-// 0.8 (r_i + r_j), and the inertia by a dense eigen-solve at every `inertia_every`-th state and the last.
+// 0.8 (r_i + r_j), and the inertia by a dense LDL^T at every `inertia_every`-th state and the last.
 // With `unpinned` (no failure), also the residual column and a tolerance of 1e-11.
 void recheck(const fs::path& out, double k, int inertia_every, bool unpinned = false) {
   // 1. The model, as written.
@@ -121,7 +122,7 @@ void recheck(const fs::path& out, double k, int inertia_every, bool unpinned = f
     std::vector<std::vector<double>> K(3 * n, std::vector<double>(3 * n, 0.0));
     std::vector<std::vector<char>> joined(n, std::vector<char>(n, 0));
     double es = 0, eb = 0, eg = 0, ec = 0;
-    int contacts = 0, grazing = 0;  // grazing: overlaps within round-off of zero, either side
+    int contacts = 0, grazing = 0;  // grazing: overlaps within the states' round-off of the threshold
     for (std::size_t q = 0; q < pairs.size(); ++q) {
       if (gone[q] <= step) continue;
       const auto& p = pairs[q];
@@ -150,7 +151,7 @@ void recheck(const fs::path& out, double k, int inertia_every, bool unpinned = f
         energies::Vec4 gr;
         energies::Mat4 H;
         const auto e = energies::contact(R[i], R[j], k, x[j] - x[i], y[j] - y[i], &gr, &H);
-        grazing += std::abs(e.overlap) <= 1e-12 * (R[i] + R[j]);
+        grazing += std::abs(e.overlap - energies::contact_round_off * (R[i] + R[j])) <= 1e-13 * (R[i] + R[j]);
         if (!e.active()) continue;
         ++contacts;
         ec += e.energy;
@@ -182,8 +183,8 @@ void recheck(const fs::path& out, double k, int inertia_every, bool unpinned = f
     // Both sides are round-off below ~1e-13: compare them at that resolution.
     if (unpinned) REQUIRE(num(row, "residual") == Approx(std::sqrt(rr) / ref).epsilon(1e-3).margin(1e-13));
     REQUIRE(closest >= 0.8);
-    // The program forms centre differences from the reference ones (less round-off): only grazing
-    // contacts may count differently.
+    // The program forms centre differences from the reference ones (less round-off): only contacts
+    // at the threshold of round-off itself may count differently (none do, as a rule).
     REQUIRE(std::abs(std::stoi(row.at("contacts")) - contacts) <= grazing);
     REQUIRE(num(row, "contact") == Approx(ec).epsilon(1e-8).margin(1e-20));
     REQUIRE(num(row, "stretch") == Approx(es).epsilon(1e-10).margin(energy_floor));
@@ -192,22 +193,15 @@ void recheck(const fs::path& out, double k, int inertia_every, bool unpinned = f
     REQUIRE(num(row, "energy") == Approx(es + eb + eg + ec).epsilon(1e-10).margin(energy_floor));
     REQUIRE(num(row, "reaction") == Approx(reaction).epsilon(1e-9).margin((unpinned ? 1e-12 : 1e-9) * ref));
     if (row_index % inertia_every != 0 && row_index + 1 != path.size()) continue;
-    // Inertia of K_ff by a dense eigen-solve (over the components free in the scene and not pinned).
+    // Inertia of K_ff by a dense LDL^T (over the components free in the scene and not pinned).
     std::vector<int> free;
     for (int d = 0; d < 3 * n; ++d)
       if (!prescribed[d]) free.push_back(d);
-    linalg::SymmetricMatrix Kff;
-    Kff.n = static_cast<int>(free.size());
-    Kff.colptr.push_back(0);
-    for (int c = 0; c < Kff.n; ++c) {
-      for (int r = 0; r <= c; ++r) {
-        Kff.rowind.push_back(r);
-        Kff.values.push_back(K[free[r]][free[c]]);
-      }
-      Kff.colptr.push_back(static_cast<int>(Kff.rowind.size()));
-    }
-    const auto eig = linalg::dense_eigenvalues(Kff);
-    const int negative = static_cast<int>(std::count_if(eig.begin(), eig.end(), [](double e) { return e < 0; }));
+    std::vector<std::vector<double>> Kff(free.size(), std::vector<double>(free.size()));
+    for (std::size_t r = 0; r < free.size(); ++r)
+      for (std::size_t c = 0; c < free.size(); ++c) Kff[r][c] = K[free[r]][free[c]];
+    const auto [negative, zero] = testing::dense_inertia(std::move(Kff));
+    REQUIRE(zero == 0);
     REQUIRE(std::stoi(row.at("negative_eigenvalues")) == negative);
   }
   REQUIRE(fs::exists(out / "summary.txt"));
@@ -299,39 +293,9 @@ max_steps = 3000
 }
 
 TEST_CASE("AJammedHexagonalBandSnapsToEquilibriaOfIntactPairsAndContacts") {
-  // Slide failures only, the top's height prescribed: the band's grains jam (overlaps up to 0.18
-  // (r_i + r_j)) and, near lambda = 0.72, a failure's stiffness ramp meets a fold and the pieces
-  // snap (descent to the next stable state).
-  const auto scene = write_scene("hex-jam", R"(
-[grains]
-lattice = "hexagonal"
-nx = 24
-ny = 12
-[interactions.scatter]
-fields = ["a", "b", "c"]
-amplitude = 0.5
-seed = 3
-[failure]
-slide = 0.06
-[failure.scatter]
-fields = ["slide"]
-amplitude = 0.4
-seed = 5
-[[constraint]]
-select = "bottom"
-ux = 0.0
-uy = 0.0
-rotation = 0.0
-[[constraint]]
-select = "top"
-ux = 2.0
-uy = 0.0
-rotation = 0.0
-[path]
-step = 0.004
-max_step = 1
-max_steps = 2000
-)");
+  // The band's grains jam (overlaps up to 0.18 (r_i + r_j)) and the pieces snap past a fold of a
+  // failure's ramp (descent to the next stable state).
+  const auto scene = write_scene("hex-jam", testing::jammed_band);
   const fs::path out = scene.parent_path() / "hex-jam-out";
   fs::remove_all(out);
   REQUIRE(app::run(scene.string(), out.string(), {.frames = false, .quiet = true}) == 0);
@@ -345,4 +309,40 @@ TEST_CASE("TheGalleryShearBandStaysAnEquilibriumOfIntactPairsAndContacts") {
   REQUIRE(app::run(LAGRAIN_SOURCE_DIR "/gallery/shear-band.toml", out.string(), {.frames = false, .quiet = true}) == 0);
   REQUIRE(num(read_csv(out / "path.csv").back(), "lambda") == 1.0);
   recheck(out, 1.0, 20);  // 1 350 free unknowns: the dense inertia at every 20th state and the last
+}
+
+TEST_CASE("TheDenseInertiaOfTheRecheckIsThatOfTheEigenvalues") {
+  // Q diag(mu) Q^T with a random orthogonal Q (Householder products) and eigenvalues of both signs,
+  // some tiny; and a matrix with a zero diagonal, which only 2x2 pivots can factorise.
+  std::mt19937_64 rng(11);
+  std::uniform_real_distribution<double> U(-1, 1);
+  for (int trial = 0; trial < 20; ++trial) {
+    const int n = 10 + 7 * trial;
+    std::vector<double> mu(n);
+    int negative = 0;
+    for (int k = 0; k < n; ++k) {
+      mu[k] = U(rng) * (k % 5 == 0 ? 1e-6 : 1.0);
+      negative += mu[k] < 0;
+    }
+    std::vector<std::vector<double>> A(n, std::vector<double>(n, 0.0));
+    for (int k = 0; k < n; ++k) A[k][k] = mu[k];
+    for (int h = 0; h < 3; ++h) {  // A <- H A H, H = I - 2 v v^T / v.v
+      std::vector<double> v(n), Av(n);
+      double vv = 0;
+      for (double& x : v) x = U(rng), vv += x * x;
+      for (int i = 0; i < n; ++i)
+        for (int j = 0; j < n; ++j) Av[i] += A[i][j] * v[j];
+      double vAv = 0;
+      for (int i = 0; i < n; ++i) vAv += v[i] * Av[i];
+      for (int i = 0; i < n; ++i)
+        for (int j = 0; j < n; ++j)
+          A[i][j] += -2 * (v[i] * Av[j] + Av[i] * v[j]) / vv + 4 * vAv * v[i] * v[j] / (vv * vv);
+    }
+    INFO("n " << n);
+    REQUIRE(testing::dense_inertia(A) == std::pair<int, int>{negative, 0});
+  }
+  std::vector<std::vector<double>> swap(40, std::vector<double>(40, 0.0));  // [0 1; 1 0] blocks
+  for (int k = 0; k < 40; k += 2) swap[k][k + 1] = swap[k + 1][k] = 1.0 + k;
+  REQUIRE(testing::dense_inertia(swap) == std::pair<int, int>{20, 0});
+  REQUIRE(testing::dense_inertia({{1, 0}, {0, 0}}) == std::pair<int, int>{0, 1});
 }

@@ -1,6 +1,7 @@
 // VTK output read back by VTK itself (python3-vtk9's XMLPolyDataReader, through tests/check_vtk.py):
 // positions and radii equal the run's CSV files, one line per interaction, broken flags those of
-// model/broken.csv, both collections list every step of path.csv.
+// model/broken.csv, one line per contact of path.csv's `contacts` (overlaps recomputed from the
+// states), both collections list every step of path.csv.
 #include <catch2/catch.hpp>
 
 #include <sys/wait.h>
@@ -41,6 +42,7 @@ TEST_CASE("VtkFilesOfTheShearBandReadBackThroughVtk", "[vtk]") {
   CHECK(result.rfind("0: ok: ", 0) == 0);
   CHECK(result.find(" broken") != std::string::npos);
   CHECK(result.find(" 0 broken") == std::string::npos);  // the band: the flags are exercised
+  CHECK(result.find(" 0 contact cells") == std::string::npos);  // and contact cells
 
   // Stopped with Ctrl-C after 60 rows and resumed: the same VTK files, byte for byte.
   const fs::path stopped = dir.path / "stopped";
@@ -70,6 +72,21 @@ TEST_CASE("VtkFilesOfTheShearBandReadBackThroughVtk", "[vtk]") {
   INFO(tampered);
   CHECK(tampered.rfind("1: check_vtk: ", 0) == 0);
   CHECK(tampered.find("model/broken.csv says 0") != std::string::npos);
+
+  // Nor does a path.csv whose last row counts one contact more than its contact cells.
+  std::ofstream(broken, std::ios::trunc) << text;
+  const fs::path path_csv = run / "path.csv";
+  std::ifstream pin(path_csv);
+  std::string rows{std::istreambuf_iterator<char>(pin), {}};
+  const std::size_t last = rows.rfind('\n', rows.size() - 2) + 1, comma = rows.rfind(',');
+  const std::size_t before = rows.rfind(',', comma - 1) + 1;  // contacts: the last column but one
+  REQUIRE(before > last);
+  rows.replace(before, comma - before, std::to_string(std::stoi(rows.substr(before, comma - before)) + 1));
+  std::ofstream(path_csv, std::ios::trunc) << rows;
+  const std::string miscounted = check_vtk(run, log);
+  INFO(miscounted);
+  CHECK(miscounted.rfind("1: check_vtk: ", 0) == 0);
+  CHECK(miscounted.find("contacts (path.csv)") != std::string::npos);
 }
 
 TEST_CASE("OutputVtkKeyTurnsVtkOnAndIsValidated", "[vtk]") {

@@ -104,6 +104,10 @@ Traced trace_branch(const fs::path& dir, const scene::Scene& sc, const scene::Pa
   };
   const auto save = [&](const continuation::PathState& c) { writer.checkpoint(c); };
   t.summary = continuation::trace(model, path, observer, save, b.primary ? nullptr : &b.seed);
+  if (rejoined) {  // the observer stopped it: summary.txt says why, as diagram.csv does
+    t.summary.termination = continuation::Termination::rejoined;
+    t.summary.message = t.end + " (a bifurcation point another branch met; the diagram goes on from there)";
+  }
   if (tty) std::fprintf(stderr, "\n");
   writer.finish(t.summary);
   draw_run(dir, sc, model, t.steps, frames, false);
@@ -210,7 +214,7 @@ int diagram(const std::string& scene_file, const std::string& out_dir, const Dia
       const std::string folder = fmt::format("branch-{:02d}", b.id);
       Traced t = trace_branch(fs::path(out_dir) / folder, sc, path, model, scene_text, b, known, arrivals, frames, tty);
       const bool ok = t.summary.ok() || t.summary.termination == continuation::Termination::step_limit ||
-                      t.end.starts_with("rejoined");
+                      t.summary.termination == continuation::Termination::rejoined;
       failed = failed || !ok;
       csv += fmt::format("{},{},{},{},{},{},{},{},{}\n", b.id, b.parent, b.from_step, output::number(b.from_lambda),
                          b.direction, t.summary.steps, output::number(t.summary.final_lambda), t.end, folder);

@@ -63,7 +63,7 @@ void check_support(const Model& model, const std::filesystem::path& scene_file);
 struct Evaluation {
   double stretch = 0, bend = 0, slide = 0;  // energy parts
   double contact = 0;              // contact energy
-  int contacts = 0;                // active contacts (overlap > 0)
+  int contacts = 0;                // active contacts (overlap beyond round-off, see Contact)
   std::vector<double> residual;    // r_f = dE/du_f - lambda f_f
   std::vector<double> dr_dlambda;  // K_fp ubar - f_f (with the matrix only)
   std::vector<double> reactions;   // s_p = dE/du_p, per prescribed unknown
@@ -73,7 +73,8 @@ struct Evaluation {
   double relative_residual() const { return residual_norm / reference_norm; }
 };
 
-// Two grains in contact: i < j, overlap r_i + r_j - |g_j - g_i| > 0.
+// Two grains in contact: i < j, overlap r_i + r_j - |g_j - g_i| > energies::contact_round_off (r_i + r_j)
+// (closer is touching within round-off: no force, no stiffness, not counted).
 struct Contact {
   int i = 0, j = 0;
   double overlap = 0, energy = 0;
@@ -88,8 +89,10 @@ inline constexpr double closest_allowed = 0.8;
 // Grain pairs (i < j, sorted) no intact pair joins with |d| <= (r_i + r_j)(1 + reach) at u: a cell
 // grid on the current centres, O(n). Empty when the centres are not finite or two coincide.
 std::vector<std::array<int, 2>> contact_candidates(const Model& model, const std::vector<double>& u, double reach);
-// The active contacts at u (overlap > 0), sorted by (i, j).
+// The active contacts at u (as the energy, K_ff and path.csv's `contacts` count them), sorted by
+// (i, j); the second form with the intact flags of another moment (per pair; empty: all intact).
 std::vector<Contact> active_contacts(const Model& model, const std::vector<double>& u);
+std::vector<Contact> active_contacts(const Model& model, const std::vector<double>& u, const std::vector<char>& intact);
 // The smallest |d| / (r_i + r_j) over grains no intact pair joins along the straight motion from
 // u0 to u1 (infinity when none come near): a grain that jumps past another shows here.
 double closest_approach(const Model& model, const std::vector<double>& u0, const std::vector<double>& u1);

@@ -13,10 +13,10 @@ namespace lagrain::assembly {
 namespace {
 
 // Grain pairs with |c_j - c_i| <= (r_i + r_j + 2 grow)(1 + reach) at the centres c = G + u (i, j and the
-// index of the pair joining them or -1), without the intact pairs. False when a centre is not finite
-// or two coincide.
+// index of the pair joining them or -1), without the intact pairs (`intact`, per pair; empty: all).
+// False when a centre is not finite or two coincide.
 bool near_pairs(const Model& m, const std::vector<double>& u, double grow, double reach,
-                std::vector<std::array<int, 3>>& out) {
+                std::vector<std::array<int, 3>>& out, const std::vector<char>& intact) {
   out.clear();
   std::vector<geometry::Grain> at(m.grains.size());
   for (std::size_t k = 0; k < at.size(); ++k) {
@@ -34,7 +34,7 @@ bool near_pairs(const Model& m, const std::vector<double>& u, double grow, doubl
   for (const auto& c : found) {
     while (p < m.pairs.size() && (m.pairs[p].i < c.i || (m.pairs[p].i == c.i && m.pairs[p].j < c.j))) ++p;
     const bool paired = p < m.pairs.size() && m.pairs[p].i == c.i && m.pairs[p].j == c.j;
-    if (paired && (m.intact.empty() || m.intact[p])) continue;
+    if (paired && (intact.empty() || intact[p])) continue;
     out.push_back({c.i, c.j, paired ? static_cast<int>(p) : -1});
   }
   return true;
@@ -51,15 +51,21 @@ std::array<double, 2> difference(const Model& m, int i, int j, const std::vector
 std::vector<std::array<int, 2>> contact_candidates(const Model& m, const std::vector<double>& u, double reach) {
   std::vector<std::array<int, 3>> near;
   std::vector<std::array<int, 2>> out;
-  if (near_pairs(m, u, 0, reach, near))
+  if (near_pairs(m, u, 0, reach, near, m.intact))
     for (const auto& c : near) out.push_back({c[0], c[1]});
   return out;
 }
 
 std::vector<Contact> active_contacts(const Model& m, const std::vector<double>& u) {
+  return active_contacts(m, u, m.intact);
+}
+
+std::vector<Contact> active_contacts(const Model& m, const std::vector<double>& u, const std::vector<char>& intact) {
   std::vector<Contact> out;
-  if (!m.contact) return out;
-  for (const auto& [i, j] : contact_candidates(m, u, 0)) {
+  std::vector<std::array<int, 3>> near;
+  if (!m.contact || !near_pairs(m, u, 0, 0, near, intact)) return out;
+  for (const auto& c : near) {
+    const int i = c[0], j = c[1];
     const auto d = difference(m, i, j, u);
     const auto e = energies::contact(m.grains[i].radius, m.grains[j].radius, m.contact_stiffness, d[0], d[1], nullptr, nullptr);
     if (e.active()) out.push_back({i, j, e.overlap, e.energy});
@@ -77,7 +83,7 @@ double closest_approach(const Model& m, const std::vector<double>& u0, const std
     mid[3 * k] = 0.5 * (u0[3 * k] + u1[3 * k]), mid[3 * k + 1] = 0.5 * (u0[3 * k + 1] + u1[3 * k + 1]);
   }
   std::vector<std::array<int, 3>> near;
-  if (!std::isfinite(D) || !near_pairs(m, mid, 0.5 * D, 0, near)) return 0;
+  if (!std::isfinite(D) || !near_pairs(m, mid, 0.5 * D, 0, near, m.intact)) return 0;
   double closest = INFINITY;
   for (const auto& c : near) {
     const auto a = difference(m, c[0], c[1], u0), b = difference(m, c[0], c[1], u1);
@@ -107,7 +113,7 @@ void Assembler::hold_contacts(const std::vector<int>& flat) {
 }
 
 bool Assembler::detect(const std::vector<double>& u) {
-  if (!near_pairs(model_, u, 0, candidate_reach, candidates_)) {
+  if (!near_pairs(model_, u, 0, candidate_reach, candidates_, model_.intact)) {
     candidates_.clear();
     return false;
   }
@@ -117,7 +123,7 @@ bool Assembler::detect(const std::vector<double>& u) {
   if (std::none_of(candidates_.begin(), candidates_.end(), outside)) return true;
   // A candidate the pattern does not hold: grow it by every pair within the wider reach, once.
   std::vector<std::array<int, 3>> wider;
-  near_pairs(model_, u, 0, pattern_reach, wider);
+  near_pairs(model_, u, 0, pattern_reach, wider, model_.intact);
   std::vector<int> flat;
   for (const auto& c : wider)
     if (c[2] < 0) flat.insert(flat.end(), {c[0], c[1]});

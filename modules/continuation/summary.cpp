@@ -29,6 +29,7 @@ const char* termination_name(Termination t) {
     case Termination::step_limit: return "step limit";
     case Termination::singular: return "singular stiffness";
     case Termination::stopped: return "stopped";
+    case Termination::rejoined: return "rejoined";
     default: return "not run";
   }
 }

@@ -42,7 +42,8 @@ enum class Termination {
   no_convergence, // cut-backs reached min_step
   step_limit,     // max_steps converged steps without reaching lambda_end
   singular,       // K_ff singular where a solve was needed (unconstrained motion)
-  stopped,        // the observer asked to stop (e.g. SIGINT, or a diagram branch back at a known point)
+  stopped,        // the observer asked to stop (e.g. SIGINT)
+  rejoined,       // set by `diagram`: the branch came back to a bifurcation point another branch met
 };
 const char* termination_name(Termination t);
 

@@ -1,5 +1,5 @@
 // lagrain.energies:contact — frictionless unilateral contact of two discs:
-// E_c = (k/2) max(0, r_i + r_j - |d|)^2 with d = g_j - g_i. Rotations do not enter (no friction:
+// E_c = (k/2) max(0, r_i + r_j - |d| - e)^2 with d = g_j - g_i and e = 1e-12 (r_i + r_j) (round-off). Rotations do not enter (no friction:
 // a frictional law would make the path history-dependent), so the law acts on (x_i, y_i, x_j, y_j).
 module;
 #include <array>
@@ -11,26 +11,37 @@ export namespace lagrain::energies {
 using Vec4 = std::array<double, 4>;
 using Mat4 = std::array<double, 16>;  // row-major, symmetric
 
-// Overlap delta = r_i + r_j - |d| (> 0: in contact), energy (k/2) delta^2 when delta > 0.
+// An overlap up to this times r_i + r_j is round-off of touching (centre differences carry about
+// eps times the coordinates): no contact, in the energy, its derivatives and every count alike. The
+// law acts on the overlap beyond it, so that force and energy stay continuous where contact begins.
+inline constexpr double contact_round_off = 1e-12;
+
+// Overlap delta = r_i + r_j - |d|; in contact (active) when delta > e = contact_round_off (r_i + r_j),
+// then energy (k/2) (delta - e)^2.
 struct ContactEnergy {
   double overlap = 0, energy = 0;
-  bool active() const { return overlap > 0; }
+  bool touching = false;  // the overlap is beyond round-off: the law acts
+  bool active() const { return touching; }
 };
 
-// Energy, gradient on (x_i, y_i, x_j, y_j) and (when hessian != nullptr) Hessian; zero when apart.
-// With n = d/|d|: dE/dd = -k delta n, d2E/dd2 = k n n^T - (k delta / |d|) (I - n n^T).
+// Energy, gradient on (x_i, y_i, x_j, y_j) and (when hessian != nullptr) Hessian; zero when apart
+// or touching within round-off. With n = d/|d| and p = delta - e: dE/dd = -k p n,
+// d2E/dd2 = k n n^T - (k p / |d|) (I - n n^T).
 inline ContactEnergy contact(double ri, double rj, double k, double dx, double dy, Vec4* gradient, Mat4* hessian) {
   const double L = std::hypot(dx, dy);
   ContactEnergy out{ri + rj - L, 0};
   if (gradient) gradient->fill(0.0);
   if (hessian) hessian->fill(0.0);
-  if (!(out.overlap > 0) || !(L > 0)) return out;  // apart (or coincident centres: no direction)
-  out.energy = 0.5 * k * out.overlap * out.overlap;
+  // Apart, touching within round-off, or coincident centres (no direction).
+  const double beyond = out.overlap - contact_round_off * (ri + rj);
+  if (!(beyond > 0) || !(L > 0)) return out;
+  out.touching = true;
+  out.energy = 0.5 * k * beyond * beyond;
   const double nx = dx / L, ny = dy / L;
-  const double f = -k * out.overlap;  // dE/d|d|
+  const double f = -k * beyond;  // dE/d|d|
   if (gradient) *gradient = {-f * nx, -f * ny, f * nx, f * ny};
   if (!hessian) return out;
-  const double t = k * out.overlap / L;  // the tangential (geometric) stiffness, negative
+  const double t = k * beyond / L;  // the tangential (geometric) stiffness, negative
   const double hxx = k * nx * nx - t * (1 - nx * nx), hyy = k * ny * ny - t * (1 - ny * ny);
   const double hxy = k * nx * ny + t * nx * ny;
   const double h2[4] = {hxx, hxy, hxy, hyy};

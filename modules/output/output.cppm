@@ -76,8 +76,9 @@ GrainEnergies grain_energies(const assembly::Model& model, const std::vector<dou
                              const std::vector<std::uint8_t>& broken);
 
 // DIR/vtk/grains-NNNNN.vtp (a vertex per grain at its current centre; point data radius, rotation,
-// ux, uy, energy and its parts) and DIR/vtk/bonds-NNNNN.vtp (a line per pair of model/pairs.csv;
-// cell data the strains stretch, bend, slide, the energy, broken and contact 0/1) of one state.
+// ux, uy, energy and its parts) and DIR/vtk/bonds-NNNNN.vtp (a line per pair of model/pairs.csv,
+// then one per active contact, as path.csv counts them, with the pairs not `broken`; cell data the
+// strains stretch, bend, slide, the energy, broken, contact 0/1 and overlap) of one state.
 void write_vtk_step(const std::filesystem::path& dir, const assembly::Model& model, int step, double lambda,
                     const std::vector<double>& u, const std::vector<std::uint8_t>& broken);
 // DIR/vtk/grains.pvd and bonds.pvd: one data set per step (timestep = step).

@@ -1,6 +1,6 @@
 // lagrain.output: VTK XML files for ParaView — per step a PolyData of the grains (a vertex per
-// grain at its current centre) and one of the interactions (a line per pair of model/pairs.csv),
-// and two .pvd collections. Arrays are binary, base64 inline, as VTK's XML readers expect.
+// grain at its current centre) and one of the interactions (a line per pair of model/pairs.csv, then
+// one per active contact), and two .pvd collections. Arrays are binary, base64 inline, as VTK's XML readers expect.
 module;
 #include <array>
 #include <cstdint>
@@ -108,9 +108,15 @@ void write_vtk_step(const fs::path& dir, const assembly::Model& m, int step, dou
   g += cells("Verts", verts, 1) + kTail;
   write_atomic(dir / "vtk" / fmt::format("grains-{:05d}.vtp", step), g);
 
-  // Strains of every pair (broken ones too: geometry goes on), energy of the intact ones.
-  std::vector<double> stretch(pairs), bend(pairs), slide(pairs), pair_energy(pairs);
-  std::vector<std::uint8_t> is_broken(pairs, 0), contact(pairs, 0);  // contact: room for contact cells to come
+  // Strains of every pair (broken ones too: geometry goes on), energy of the intact ones; then one
+  // cell per active contact (the contacts of path.csv), its energy and overlap, no strains.
+  std::vector<char> intact(pairs, 1);
+  for (std::size_t p = 0; p < pairs && !broken.empty(); ++p) intact[p] = !broken[p];
+  const auto touching = assembly::active_contacts(m, u, intact);
+  const std::size_t ncells = pairs + touching.size();
+  std::vector<double> stretch(ncells, 0.0), bend(ncells, 0.0), slide(ncells, 0.0), pair_energy(ncells), overlap(ncells, 0.0);
+  std::vector<std::uint8_t> is_broken(ncells, 0), contact(ncells, 0);
+  lines.resize(2 * ncells);
   for (std::size_t p = 0; p < pairs; ++p) {
     const auto state = assembly::pair_state(m, p, u);
     const auto s = energies::strains(m.geometry[p], state);
@@ -119,10 +125,15 @@ void write_vtk_step(const fs::path& dir, const assembly::Model& m, int step, dou
     pair_energy[p] = is_broken[p] ? 0.0 : energies::energy(m.geometry[p], m.constants[p], state).total();
     lines[2 * p] = m.pairs[p].i, lines[2 * p + 1] = m.pairs[p].j;
   }
-  std::string b = poly_data_head(step, lambda, xyz, 0, pairs);
+  for (std::size_t c = 0; c < touching.size(); ++c) {
+    const std::size_t k = pairs + c;
+    pair_energy[k] = touching[c].energy, overlap[k] = touching[c].overlap, contact[k] = 1;
+    lines[2 * k] = touching[c].i, lines[2 * k + 1] = touching[c].j;
+  }
+  std::string b = poly_data_head(step, lambda, xyz, 0, ncells);
   b += "      <CellData Scalars=\"energy\">\n" + doubles("stretch", stretch) + doubles("bend", bend) +
        doubles("slide", slide) + doubles("energy", pair_energy) + data_array("UInt8", "broken", is_broken) +
-       data_array("UInt8", "contact", contact) + "      </CellData>\n";
+       data_array("UInt8", "contact", contact) + doubles("overlap", overlap) + "      </CellData>\n";
   b += cells("Lines", lines, 2) + kTail;
   write_atomic(dir / "vtk" / fmt::format("bonds-{:05d}.vtp", step), b);
 }
