@@ -11,8 +11,8 @@ if(NOT CMAKE_BUILD_TYPE)
 endif()
 
 option(LAGRAIN_SANITIZE "Build with ASan and UBSan" OFF)
-# -O1 over the build type's level (ASan's own advice): Debug's -O0 made the suite's dense checks
-# (Eigen, 1000-unknown eigen-solves) five times slower and checks nothing more; asserts stay on.
+# -O1 over the build type's level (ASan's own advice): Debug's -O0 spent most of the sanitizer
+# suite in unoptimised Eigen and dense test checks, and checks nothing more; asserts stay on.
 set(LAGRAIN_SANITIZE_OPT "-O1" CACHE STRING "Optimisation of the sanitizer build, after the build type's flags")
 if(LAGRAIN_SANITIZE)
   add_compile_options(-fsanitize=address,undefined -fno-omit-frame-pointer -fno-sanitize-recover=undefined
