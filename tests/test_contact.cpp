@@ -218,8 +218,9 @@ TEST_CASE("AColumnCompressedBetweenClampedEndsHasUniformOverlapAndTheExactEnergy
     for (const auto& s : t.steps) {
       failed = failed || !s.broken.empty();
       const double c = s.lambda * ubar / (n - 1);  // the compression of each gap
+      const double p = failed ? c - energies::contact_round_off : c;  // contact acts beyond round-off (r_i + r_j = 1)
       INFO("step " << s.step << " lambda " << s.lambda);
-      REQUIRE(s.energy() == Approx((n - 1) * 0.5 * (failed ? k : a) * c * c).epsilon(1e-10).margin(1e-15));
+      REQUIRE(s.energy() == Approx((n - 1) * 0.5 * (failed ? k : a) * p * p).epsilon(1e-10).margin(1e-15));
       REQUIRE(s.contacts == (failed ? n - 1 : 0));
       for (int g = 1; g < n; ++g)  // uniform: grain g moved by g c
         REQUIRE(s.u[3 * g] == Approx(-g * c).margin(1e-12));
