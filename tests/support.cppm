@@ -14,7 +14,6 @@ module;
 #include <functional>
 #include <optional>
 #include <string>
-#include <utility>
 #include <vector>
 export module lagrain.testing;
 import lagrain.scene;
@@ -301,64 +300,6 @@ inline std::string first_false_step(const assembly::Model& m, const std::vector<
              " negative eigenvalues reported, the dense eigen-solve gives " + std::to_string(below);
   }
   return "";
-}
-
-// The inertia (negative, zero) of a dense symmetric matrix by a symmetric indefinite LDL^T with
-// Bunch-Kaufman pivoting (1x1 and 2x2 pivots, backward stable), Sylvester's law on D: a third of
-// the work of an eigen-solve, independent of CHOLMOD. A pivot block is zero when every entry left
-// in its column is.
-inline std::pair<int, int> dense_inertia(std::vector<std::vector<double>> A) {
-  const int n = static_cast<int>(A.size());
-  const double alpha = (1 + std::sqrt(17.0)) / 8;
-  const auto swap = [&](int i, int j) {  // the same permutation of rows and columns
-    std::swap(A[i], A[j]);
-    for (auto& row : A) std::swap(row[i], row[j]);
-  };
-  int negative = 0, zero = 0;
-  for (int k = 0; k < n;) {
-    int r = k;
-    double colmax = 0;
-    for (int i = k + 1; i < n; ++i)
-      if (std::abs(A[i][k]) > colmax) colmax = std::abs(A[i][k]), r = i;
-    const double akk = std::abs(A[k][k]);
-    if (std::max(akk, colmax) == 0) {
-      ++zero, ++k;
-      continue;
-    }
-    int size = 1;
-    if (akk < alpha * colmax) {
-      double rowmax = 0;
-      for (int j = k; j < n; ++j)
-        if (j != r) rowmax = std::max(rowmax, std::abs(A[r][j]));
-      if (akk * rowmax >= alpha * colmax * colmax) {
-      } else if (std::abs(A[r][r]) >= alpha * rowmax) {
-        swap(k, r);
-      } else {
-        swap(k + 1, r);
-        size = 2;
-      }
-    }
-    if (size == 1) {
-      const double d = A[k][k];
-      negative += d < 0;  // d != 0: the pivot rule never takes a zero
-      for (int i = k + 1; i < n; ++i) {
-        const double l = A[i][k] / d;
-        if (l != 0)
-          for (int j = k + 1; j < n; ++j) A[i][j] -= l * A[k][j];
-      }
-    } else {
-      const double a = A[k][k], b = A[k + 1][k], c = A[k + 1][k + 1], det = a * c - b * b;
-      negative += det < 0 ? 1 : a + c < 0 ? 2 : 0;  // det < 0: one eigenvalue of each sign
-      zero += det == 0;
-      for (int i = k + 2; i < n; ++i) {
-        // [l0 l1] = [A(i,k) A(i,k+1)] D^-1
-        const double l0 = (A[i][k] * c - A[i][k + 1] * b) / det, l1 = (A[i][k + 1] * a - A[i][k] * b) / det;
-        for (int j = k + 2; j < n; ++j) A[i][j] -= l0 * A[k][j] + l1 * A[k + 1][j];
-      }
-    }
-    k += size;
-  }
-  return {negative, zero};
 }
 
 // A grain-by-grain mirror image check: how far the state of a chain laid out symmetrically about

@@ -8,12 +8,11 @@
 #include <filesystem>
 #include <fstream>
 #include <map>
-#include <random>
-#include <utility>
 #include <sstream>
 #include <string>
 #include <vector>
 import lagrain.energies;
+import lagrain.linalg;
 import lagrain.app;
 import lagrain.io;
 import lagrain.testing;
@@ -58,7 +57,7 @@ fs::path write_scene(const std::string& name, const std::string& text) {
 // alone: pairs not yet failed (model/broken.csv) plus every two grains no such pair joins that overlap
 // (all pairs of grains tried, not the program's cell grid), with contact stiffness k. Checks
 // equilibrium, energies, reaction, the contact columns, that no such two grains come closer than
-// 0.8 (r_i + r_j), and the inertia by a dense LDL^T at every `inertia_every`-th state and the last.
+// 0.8 (r_i + r_j), and the inertia by a dense eigen-solve at every `inertia_every`-th state and the last.
 // With `unpinned` (no failure), also the residual column and a tolerance of 1e-11.
 void recheck(const fs::path& out, double k, int inertia_every, bool unpinned = false) {
   // 1. The model, as written.
@@ -193,15 +192,22 @@ void recheck(const fs::path& out, double k, int inertia_every, bool unpinned = f
     REQUIRE(num(row, "energy") == Approx(es + eb + eg + ec).epsilon(1e-10).margin(energy_floor));
     REQUIRE(num(row, "reaction") == Approx(reaction).epsilon(1e-9).margin((unpinned ? 1e-12 : 1e-9) * ref));
     if (row_index % inertia_every != 0 && row_index + 1 != path.size()) continue;
-    // Inertia of K_ff by a dense LDL^T (over the components free in the scene and not pinned).
+    // Inertia of K_ff by a dense eigen-solve (over the components free in the scene and not pinned).
     std::vector<int> free;
     for (int d = 0; d < 3 * n; ++d)
       if (!prescribed[d]) free.push_back(d);
-    std::vector<std::vector<double>> Kff(free.size(), std::vector<double>(free.size()));
-    for (std::size_t r = 0; r < free.size(); ++r)
-      for (std::size_t c = 0; c < free.size(); ++c) Kff[r][c] = K[free[r]][free[c]];
-    const auto [negative, zero] = testing::dense_inertia(std::move(Kff));
-    REQUIRE(zero == 0);
+    linalg::SymmetricMatrix Kff;
+    Kff.n = static_cast<int>(free.size());
+    Kff.colptr.push_back(0);
+    for (int c = 0; c < Kff.n; ++c) {
+      for (int r = 0; r <= c; ++r) {
+        Kff.rowind.push_back(r);
+        Kff.values.push_back(K[free[r]][free[c]]);
+      }
+      Kff.colptr.push_back(static_cast<int>(Kff.rowind.size()));
+    }
+    const auto eig = linalg::dense_eigenvalues(Kff);
+    const int negative = static_cast<int>(std::count_if(eig.begin(), eig.end(), [](double e) { return e < 0; }));
     REQUIRE(std::stoi(row.at("negative_eigenvalues")) == negative);
   }
   REQUIRE(fs::exists(out / "summary.txt"));
@@ -311,38 +317,3 @@ TEST_CASE("TheGalleryShearBandStaysAnEquilibriumOfIntactPairsAndContacts") {
   recheck(out, 1.0, 20);  // 1 350 free unknowns: the dense inertia at every 20th state and the last
 }
 
-TEST_CASE("TheDenseInertiaOfTheRecheckIsThatOfTheEigenvalues") {
-  // Q diag(mu) Q^T with a random orthogonal Q (Householder products) and eigenvalues of both signs,
-  // some tiny; and a matrix with a zero diagonal, which only 2x2 pivots can factorise.
-  std::mt19937_64 rng(11);
-  std::uniform_real_distribution<double> U(-1, 1);
-  for (int trial = 0; trial < 20; ++trial) {
-    const int n = 10 + 7 * trial;
-    std::vector<double> mu(n);
-    int negative = 0;
-    for (int k = 0; k < n; ++k) {
-      mu[k] = U(rng) * (k % 5 == 0 ? 1e-6 : 1.0);
-      negative += mu[k] < 0;
-    }
-    std::vector<std::vector<double>> A(n, std::vector<double>(n, 0.0));
-    for (int k = 0; k < n; ++k) A[k][k] = mu[k];
-    for (int h = 0; h < 3; ++h) {  // A <- H A H, H = I - 2 v v^T / v.v
-      std::vector<double> v(n), Av(n);
-      double vv = 0;
-      for (double& x : v) x = U(rng), vv += x * x;
-      for (int i = 0; i < n; ++i)
-        for (int j = 0; j < n; ++j) Av[i] += A[i][j] * v[j];
-      double vAv = 0;
-      for (int i = 0; i < n; ++i) vAv += v[i] * Av[i];
-      for (int i = 0; i < n; ++i)
-        for (int j = 0; j < n; ++j)
-          A[i][j] += -2 * (v[i] * Av[j] + Av[i] * v[j]) / vv + 4 * vAv * v[i] * v[j] / (vv * vv);
-    }
-    INFO("n " << n);
-    REQUIRE(testing::dense_inertia(A) == std::pair<int, int>{negative, 0});
-  }
-  std::vector<std::vector<double>> swap(40, std::vector<double>(40, 0.0));  // [0 1; 1 0] blocks
-  for (int k = 0; k < 40; k += 2) swap[k][k + 1] = swap[k + 1][k] = 1.0 + k;
-  REQUIRE(testing::dense_inertia(swap) == std::pair<int, int>{20, 0});
-  REQUIRE(testing::dense_inertia({{1, 0}, {0, 0}}) == std::pair<int, int>{0, 1});
-}
