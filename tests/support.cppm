@@ -50,6 +50,38 @@ inline scene::Constraint constrain(scene::SelectKind kind, std::vector<long> ids
 // The scenes' most common constraint, as TOML: the bottom row clamped (a fixture shared, not retyped).
 inline const std::string clamped_bottom = "[[constraint]]\nselect = \"bottom\"\nux = 0.0\nuy = 0.0\nrotation = 0.0\n";
 
+// A 24 x 12 hexagonal membrane, heterogeneous, sheared under a prescribed top height with small even
+// steps: slide failures form a band whose grains jam into contacts, and near lambda = 0.72 a failure's
+// stiffness ramp meets a fold (descent). Long enough to be caught mid-path (test_resume) and a
+// re-check of contact and failure together (test_run_folder).
+inline const std::string jammed_band = R"(
+[grains]
+lattice = "hexagonal"
+nx = 24
+ny = 12
+[interactions.scatter]
+fields = ["a", "b", "c"]
+amplitude = 0.5
+seed = 3
+[failure]
+slide = 0.06
+[failure.scatter]
+fields = ["slide"]
+amplitude = 0.4
+seed = 5
+)" + clamped_bottom + R"([[constraint]]
+select = "top"
+ux = 2.0
+uy = 0.0
+rotation = 0.0
+[path]
+step = 0.004
+max_step = 1
+max_steps = 2000
+[render]
+frames = false
+)";
+
 // A scratch folder of this test process: concurrent test processes (ctest -j, two checkouts on one
 // machine) never share one.
 inline std::filesystem::path scratch(const std::string& name) {
@@ -147,15 +179,16 @@ inline Traced trace_all(const assembly::Model& m, const scene::PathOptions& o) {
 struct Check {
   double relative_residual = 0;            // |r_f| / max(|s_p|, |lambda f|, tiny), recomputed
   double energy = 0, stretch = 0, bend = 0, slide = 0, contact = 0, reaction = 0;
-  int contacts = 0;                        // active contacts (overlap > 0)
+  int contacts = 0;                        // active contacts (overlap beyond round-off)
   double max_force = 0;                    // largest |dE/du| over all unknowns, free or not
 };
 
 // Re-evaluates a state (all 3n unknowns) from the pair law alone: forces summed pair by pair,
 // loads subtracted, the residual on free components, reactions on prescribed ones.
 // Pairs with active[p] == 0 (failed) are left out; an empty mask means all. With model.contact, every
-// two grains no active pair joins push apart by k (r_i + r_j - |d|) along d where they overlap
-// (all pairs of grains tried: independent of the assembler's cell grid).
+// two grains no active pair joins push apart by k (r_i + r_j - |d| - e) along d where they overlap by
+// more than e = energies::contact_round_off (r_i + r_j) (all pairs of grains tried: independent of
+// the assembler's cell grid).
 inline Check check_state(const assembly::Model& m, const std::vector<double>& u, double lambda,
                          const std::vector<char>& active = {}) {
   std::vector<double> force(m.dofs(), 0.0);
@@ -183,11 +216,12 @@ inline Check check_state(const assembly::Model& m, const std::vector<double>& u,
         if (std::find(joined[i].begin(), joined[i].end(), static_cast<int>(j)) != joined[i].end()) continue;
         const double dx = (m.grains[j].x - m.grains[i].x) + (u[3 * j] - u[3 * i]);
         const double dy = (m.grains[j].y - m.grains[i].y) + (u[3 * j + 1] - u[3 * i + 1]);
-        const double L = std::hypot(dx, dy), overlap = m.grains[i].radius + m.grains[j].radius - L;
-        if (!(overlap > 0)) continue;
+        const double sum = m.grains[i].radius + m.grains[j].radius, L = std::hypot(dx, dy);
+        const double beyond = sum - L - energies::contact_round_off * sum;  // the overlap beyond round-off
+        if (!(beyond > 0)) continue;
         ++c.contacts;
-        c.contact += 0.5 * m.contact_stiffness * overlap * overlap;
-        const double f = m.contact_stiffness * overlap / L;  // dE/du: the overlap grows as i moves along +d
+        c.contact += 0.5 * m.contact_stiffness * beyond * beyond;
+        const double f = m.contact_stiffness * beyond / L;  // dE/du: the overlap grows as i moves along +d
         force[3 * i] += f * dx, force[3 * i + 1] += f * dy;
         force[3 * j] -= f * dx, force[3 * j + 1] -= f * dy;
       }

@@ -121,7 +121,7 @@ void recheck(const fs::path& out, double k, int inertia_every, bool unpinned = f
     std::vector<std::vector<double>> K(3 * n, std::vector<double>(3 * n, 0.0));
     std::vector<std::vector<char>> joined(n, std::vector<char>(n, 0));
     double es = 0, eb = 0, eg = 0, ec = 0;
-    int contacts = 0, grazing = 0;  // grazing: overlaps within round-off of zero, either side
+    int contacts = 0, grazing = 0;  // grazing: overlaps within the states' round-off of the threshold
     for (std::size_t q = 0; q < pairs.size(); ++q) {
       if (gone[q] <= step) continue;
       const auto& p = pairs[q];
@@ -150,7 +150,7 @@ void recheck(const fs::path& out, double k, int inertia_every, bool unpinned = f
         energies::Vec4 gr;
         energies::Mat4 H;
         const auto e = energies::contact(R[i], R[j], k, x[j] - x[i], y[j] - y[i], &gr, &H);
-        grazing += std::abs(e.overlap) <= 1e-12 * (R[i] + R[j]);
+        grazing += std::abs(e.overlap - energies::contact_round_off * (R[i] + R[j])) <= 1e-13 * (R[i] + R[j]);
         if (!e.active()) continue;
         ++contacts;
         ec += e.energy;
@@ -182,8 +182,8 @@ void recheck(const fs::path& out, double k, int inertia_every, bool unpinned = f
     // Both sides are round-off below ~1e-13: compare them at that resolution.
     if (unpinned) REQUIRE(num(row, "residual") == Approx(std::sqrt(rr) / ref).epsilon(1e-3).margin(1e-13));
     REQUIRE(closest >= 0.8);
-    // The program forms centre differences from the reference ones (less round-off): only grazing
-    // contacts may count differently.
+    // The program forms centre differences from the reference ones (less round-off): only contacts
+    // at the threshold of round-off itself may count differently (none do, as a rule).
     REQUIRE(std::abs(std::stoi(row.at("contacts")) - contacts) <= grazing);
     REQUIRE(num(row, "contact") == Approx(ec).epsilon(1e-8).margin(1e-20));
     REQUIRE(num(row, "stretch") == Approx(es).epsilon(1e-10).margin(energy_floor));
@@ -299,39 +299,9 @@ max_steps = 3000
 }
 
 TEST_CASE("AJammedHexagonalBandSnapsToEquilibriaOfIntactPairsAndContacts") {
-  // Slide failures only, the top's height prescribed: the band's grains jam (overlaps up to 0.18
-  // (r_i + r_j)) and, near lambda = 0.72, a failure's stiffness ramp meets a fold and the pieces
-  // snap (descent to the next stable state).
-  const auto scene = write_scene("hex-jam", R"(
-[grains]
-lattice = "hexagonal"
-nx = 24
-ny = 12
-[interactions.scatter]
-fields = ["a", "b", "c"]
-amplitude = 0.5
-seed = 3
-[failure]
-slide = 0.06
-[failure.scatter]
-fields = ["slide"]
-amplitude = 0.4
-seed = 5
-[[constraint]]
-select = "bottom"
-ux = 0.0
-uy = 0.0
-rotation = 0.0
-[[constraint]]
-select = "top"
-ux = 2.0
-uy = 0.0
-rotation = 0.0
-[path]
-step = 0.004
-max_step = 1
-max_steps = 2000
-)");
+  // The band's grains jam (overlaps up to 0.18 (r_i + r_j)) and the pieces snap past a fold of a
+  // failure's ramp (descent to the next stable state).
+  const auto scene = write_scene("hex-jam", testing::jammed_band);
   const fs::path out = scene.parent_path() / "hex-jam-out";
   fs::remove_all(out);
   REQUIRE(app::run(scene.string(), out.string(), {.frames = false, .quiet = true}) == 0);
@@ -346,3 +316,4 @@ TEST_CASE("TheGalleryShearBandStaysAnEquilibriumOfIntactPairsAndContacts") {
   REQUIRE(num(read_csv(out / "path.csv").back(), "lambda") == 1.0);
   recheck(out, 1.0, 20);  // 1 350 free unknowns: the dense inertia at every 20th state and the last
 }
+
