@@ -31,8 +31,7 @@ const std::string peer = "/usr/bin/python3 '" LAGRAIN_SOURCE_DIR "/bench/peers/s
 
 TEST_CASE("ScipyNewtonPeerSolvesTheExactModelOfLagrain", "[work-precision][peers]") {
   if (shell("/usr/bin/python3 -c 'import scipy.sparse.linalg' > /dev/null 2>&1") != 0) {
-    WARN("python3-scipy is not installed (tools/setup --peers scipy): the scipy peer is not tested");
-    return;
+    FAIL("python3-scipy is not installed: tools/test installs it (tools/setup --peers scipy)");
   }
   const TempDir dir;
   // A 7 x 6 shear with large rotations of the grains: top moved by 1.5, four Riks steps.
