@@ -24,6 +24,29 @@ import lagrain.continuation;
 
 export namespace lagrain::testing {
 
+// x = A^-1 b by Gaussian elimination with partial pivoting.
+inline std::vector<double> dense_solve(std::vector<std::vector<double>> A, std::vector<double> b) {
+  const std::size_t n = b.size();
+  for (std::size_t k = 0; k < n; ++k) {
+    std::size_t p = k;
+    for (std::size_t i = k + 1; i < n; ++i)
+      if (std::abs(A[i][k]) > std::abs(A[p][k])) p = i;
+    std::swap(A[k], A[p]), std::swap(b[k], b[p]);
+    for (std::size_t i = k + 1; i < n; ++i) {
+      const double f = A[i][k] / A[k][k];
+      for (std::size_t j = k; j < n; ++j) A[i][j] -= f * A[k][j];
+      b[i] -= f * b[k];
+    }
+  }
+  std::vector<double> x(n);
+  for (std::size_t k = n; k-- > 0;) {
+    double s = b[k];
+    for (std::size_t j = k + 1; j < n; ++j) s -= A[k][j] * x[j];
+    x[k] = s / A[k][k];
+  }
+  return x;
+}
+
 // A scene with a rectangular lattice and no constraints yet.
 inline scene::Scene lattice(int nx, int ny, scene::Lattice kind = scene::Lattice::square, double radius = 0.5) {
   scene::Scene s;

@@ -9,6 +9,7 @@
 #include <limits>
 #include <optional>
 #include <string>
+#include <utility>
 #include <vector>
 import lagrain.scene;
 import lagrain.linalg;
@@ -35,30 +36,13 @@ linalg::SymmetricMatrix tridiagonal(int n, double d, double corner = 0.0) {
   return S;
 }
 
-// x = A^-1 b by Gaussian elimination with partial pivoting on the dense matrix.
+// x = A^-1 b on the dense matrix of S.
 std::vector<double> dense_solve(const linalg::SymmetricMatrix& S, std::vector<double> b) {
   const std::size_t n = b.size();
   std::vector<std::vector<double>> A(n, std::vector<double>(n, 0.0));
   for (int j = 0; j < S.n; ++j)
     for (int p = S.colptr[j]; p < S.colptr[j + 1]; ++p) A[S.rowind[p]][j] = A[j][S.rowind[p]] = S.values[p];
-  for (std::size_t k = 0; k < n; ++k) {
-    std::size_t p = k;
-    for (std::size_t i = k + 1; i < n; ++i)
-      if (std::abs(A[i][k]) > std::abs(A[p][k])) p = i;
-    std::swap(A[k], A[p]), std::swap(b[k], b[p]);
-    for (std::size_t i = k + 1; i < n; ++i) {
-      const double f = A[i][k] / A[k][k];
-      for (std::size_t j = k; j < n; ++j) A[i][j] -= f * A[k][j];
-      b[i] -= f * b[k];
-    }
-  }
-  std::vector<double> x(n);
-  for (std::size_t k = n; k-- > 0;) {
-    double s = b[k];
-    for (std::size_t j = k + 1; j < n; ++j) s -= A[k][j] * x[j];
-    x[k] = s / A[k][k];
-  }
-  return x;
+  return testing::dense_solve(std::move(A), std::move(b));
 }
 
 std::vector<double> rhs(int n) {

@@ -9,6 +9,7 @@
 #include <utility>
 #include <vector>
 import lagrain.linalg;
+import lagrain.testing;
 
 using namespace lagrain;
 using linalg::Backend;
@@ -35,28 +36,6 @@ linalg::SymmetricMatrix sparse(const std::vector<std::vector<double>>& A) {
   return S;
 }
 
-// x = A^-1 b by Gaussian elimination with partial pivoting.
-std::vector<double> dense_solve(std::vector<std::vector<double>> A, std::vector<double> b) {
-  const std::size_t n = b.size();
-  for (std::size_t k = 0; k < n; ++k) {
-    std::size_t p = k;
-    for (std::size_t i = k + 1; i < n; ++i)
-      if (std::abs(A[i][k]) > std::abs(A[p][k])) p = i;
-    std::swap(A[k], A[p]), std::swap(b[k], b[p]);
-    for (std::size_t i = k + 1; i < n; ++i) {
-      const double f = A[i][k] / A[k][k];
-      for (std::size_t j = k; j < n; ++j) A[i][j] -= f * A[k][j];
-      b[i] -= f * b[k];
-    }
-  }
-  std::vector<double> x(n);
-  for (std::size_t k = n; k-- > 0;) {
-    double s = b[k];
-    for (std::size_t j = k + 1; j < n; ++j) s -= A[k][j] * x[j];
-    x[k] = s / A[k][k];
-  }
-  return x;
-}
 
 // tridiag(-1, d, -1) of size n: eigenvalues d - 2 cos(k pi / (n + 1)), k = 1..n.
 std::vector<std::vector<double>> tridiagonal(int n, double d) {
@@ -98,7 +77,7 @@ double max_diff(const std::vector<double>& a, const std::vector<double>& b) {
 TEST_CASE("EveryBackendSolvesAsTheDenseEliminationDoes") {
   for (const auto& A : {grid(7), tridiagonal(30, 1.2)}) {  // positive definite, then indefinite
     const auto b = rhs(A.size());
-    const auto expected = dense_solve(A, b);
+    const auto expected = testing::dense_solve(A, b);
     for (const Backend backend : kAll) {
       INFO(linalg::backend_name(backend) << ", n = " << A.size());
       linalg::SparseSolver solver({backend});

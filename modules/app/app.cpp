@@ -185,16 +185,7 @@ int run(const std::string& scene_file, const std::string& out_dir, const RunOpti
 namespace {
 
 // Peak resident memory of this process so far (Linux VmHWM), in MiB.
-double peak_mib() {
-  std::FILE* f = std::fopen("/proc/self/status", "r");
-  if (!f) return NAN;
-  char line[256];
-  double kib = NAN;
-  while (std::fgets(line, sizeof line, f))
-    if (std::sscanf(line, "VmHWM: %lf kB", &kib) == 1) break;
-  std::fclose(f);
-  return kib / 1024;
-}
+double peak_mib() { return linalg::own_peak_mib(false); }
 
 }  // namespace
 

@@ -126,6 +126,8 @@ int serve();
 void release(int status);
 // Peak resident memory (VmHWM, MiB) of every rank, on rank 0; reset: start every peak again from now.
 std::vector<double> peak_mib(bool reset);
+// The same of this process alone (not collective).
+double own_peak_mib(bool reset);
 // "MUMPS on 2 ranks", "CHOLMOD (automatic)", ...: what factorises with these options.
 std::string describe(const SolverOptions& options);
 

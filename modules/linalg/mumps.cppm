@@ -24,8 +24,6 @@ void serve_mumps(const Command& c);
 // The Fortran handle of the communicator of every rank, and of this process alone.
 int world_handle();
 int self_handle();
-// This process's VmHWM in MiB (linalg.cpp); reset first starts it again from the current size.
-double own_peak_mib(bool reset);
 
 // One MUMPS instance (SYM = 2: symmetric, indefinite), its symbolic analysis kept until new_pattern().
 class Mumps {
