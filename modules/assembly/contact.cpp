@@ -75,15 +75,51 @@ std::vector<Contact> active_contacts(const Model& m, const std::vector<double>& 
 
 double closest_approach(const Model& m, const std::vector<double>& u0, const std::vector<double>& u1) {
   // Each centre stays within D/2 of its midpoint position, so pairs that come within r_i + r_j
-  // are within r_i + r_j + D there.
+  // are within r_i + r_j + D there. D is the largest motion of any grain, so a sheared membrane
+  // whose top row moves by 30 radii would search 30 radii around every grain (10^6 grains: 23 GiB).
+  // Tighter for the same step: with the motion d_k = A p_k + b + e_k split into an affine part (any
+  // A, b; least squares keeps e small) and a rest |e_k| <= E, two grains approach by at most
+  // |A| |p_i - p_j| / 2 + E about the midpoints p, so only pairs with |p_i - p_j| <= (r_i + r_j + E) /
+  // (1 - |A| / 2) can touch during the step.
+  const std::size_t n = m.grains.size();
   double D = 0;
   std::vector<double> mid(u0.size());
-  for (std::size_t k = 0; k < m.grains.size(); ++k) {
-    D = std::max(D, std::hypot(u1[3 * k] - u0[3 * k], u1[3 * k + 1] - u0[3 * k + 1]));
+  double cx = 0, cy = 0, bx = 0, by = 0;
+  for (std::size_t k = 0; k < n; ++k) {
+    const double dx = u1[3 * k] - u0[3 * k], dy = u1[3 * k + 1] - u0[3 * k + 1];
+    D = std::max(D, std::hypot(dx, dy));
     mid[3 * k] = 0.5 * (u0[3 * k] + u1[3 * k]), mid[3 * k + 1] = 0.5 * (u0[3 * k + 1] + u1[3 * k + 1]);
+    cx += m.grains[k].x + mid[3 * k], cy += m.grains[k].y + mid[3 * k + 1], bx += dx, by += dy;
   }
+  if (n > 0) cx /= n, cy /= n, bx /= n, by /= n;
+  double sxx = 0, sxy = 0, syy = 0, dxx = 0, dxy = 0, dyx = 0, dyy = 0;  // covariances about the centroid
+  for (std::size_t k = 0; k < n; ++k) {
+    const double px = m.grains[k].x + mid[3 * k] - cx, py = m.grains[k].y + mid[3 * k + 1] - cy;
+    const double dx = u1[3 * k] - u0[3 * k] - bx, dy = u1[3 * k + 1] - u0[3 * k + 1] - by;
+    sxx += px * px, sxy += px * py, syy += py * py;
+    dxx += dx * px, dxy += dx * py, dyx += dy * px, dyy += dy * py;
+  }
+  const double det = sxx * syy - sxy * sxy;
+  double a11 = 0, a12 = 0, a21 = 0, a22 = 0;  // A = (sum d p^T)(sum p p^T)^-1; 0 for a collinear packing
+  if (det > 1e-12 * (sxx * syy) && det > 0) {
+    a11 = (dxx * syy - dxy * sxy) / det, a12 = (dxy * sxx - dxx * sxy) / det;
+    a21 = (dyx * syy - dyy * sxy) / det, a22 = (dyy * sxx - dyx * sxy) / det;
+  }
+  double E = 0, rmax = 0;
+  for (std::size_t k = 0; k < n; ++k) {
+    const double px = m.grains[k].x + mid[3 * k] - cx, py = m.grains[k].y + mid[3 * k + 1] - cy;
+    const double ex = u1[3 * k] - u0[3 * k] - bx - (a11 * px + a12 * py);
+    const double ey = u1[3 * k + 1] - u0[3 * k + 1] - by - (a21 * px + a22 * py);
+    E = std::max(E, std::hypot(ex, ey)), rmax = std::max(rmax, m.grains[k].radius);
+  }
+  const double t = a11 * a11 + a12 * a12 + a21 * a21 + a22 * a22, dt = a11 * a22 - a12 * a21;
+  const double half = 0.5 * std::sqrt(0.5 * (t + std::sqrt(std::max(0.0, t * t - 4 * dt * dt))));  // |A| / 2
+  // near_pairs with radii grown by g and relative reach rho finds |p_i - p_j| <= (r_i + r_j + 2 g)(1 + rho).
+  double grow = 0.5 * D, reach = 0;
+  if (std::isfinite(E) && half < 0.5 && (2 * rmax + E) / (1 - half) < 2 * rmax + D)
+    grow = 0.5 * E, reach = half / (1 - half);
   std::vector<std::array<int, 3>> near;
-  if (!std::isfinite(D) || !near_pairs(m, mid, 0.5 * D, 0, near, m.intact)) return 0;
+  if (!std::isfinite(D) || !near_pairs(m, mid, grow, reach, near, m.intact)) return 0;
   double closest = INFINITY;
   for (const auto& c : near) {
     const auto a = difference(m, c[0], c[1], u0), b = difference(m, c[0], c[1], u1);
