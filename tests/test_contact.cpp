@@ -2,6 +2,7 @@
 // its assembly against differences of the assembled residual, and exact paths (two grains pressed
 // together, a column compressed between clamped ends, a grain pushed into a pocket), with both methods.
 #include <catch2/catch.hpp>
+#include <algorithm>
 #include <array>
 #include <cmath>
 #include <optional>
@@ -284,6 +285,50 @@ rotation = 0.0
       REQUIRE(s.contacts == (1 + s.u[7] < onset ? 2 : 0));
     }
     REQUIRE(touching >= 5);
+  }
+}
+
+// The jump test's pair search is bounded by the step's relative motion (an affine fit plus its rest),
+// not by the largest motion of any grain: against every pair of grains by brute force, for steps
+// that shear, turn and carry the membrane by far more than a grain's size.
+TEST_CASE("TheJumpTestFindsTheClosestApproachOfEveryPairThatCanTouch") {
+  auto m = assembly::build_model(testing::shear_block(12, 8, 1.0));  // its constraints play no part
+  std::mt19937 rng(11);
+  std::uniform_real_distribution<double> unit(-1.0, 1.0);
+  for (int trial = 0; trial < 40; ++trial) {
+    m.intact.assign(m.pairs.size(), 0);
+    for (auto& f : m.intact) f = unit(rng) > 0 ? 1 : 0;
+    const double shear = 0.6 * unit(rng), turn = 0.4 * unit(rng), carry = 50 * unit(rng);
+    const double rest = trial < 10 ? 0.0 : 0.3 * std::abs(unit(rng));
+    std::vector<double> u0(m.dofs(), 0.0), u1 = u0;
+    for (std::size_t k = 0; k < m.grains.size(); ++k) {
+      const double x = m.grains[k].x, y = m.grains[k].y;
+      u0[3 * k] = 0.05 * unit(rng), u0[3 * k + 1] = 0.05 * unit(rng);
+      u1[3 * k] = u0[3 * k] + shear * y + std::cos(turn) * x - std::sin(turn) * y - x + carry + rest * unit(rng);
+      u1[3 * k + 1] = u0[3 * k + 1] + std::sin(turn) * x + std::cos(turn) * y - y - 0.5 * carry + rest * unit(rng);
+    }
+    double brute = INFINITY;
+    for (std::size_t i = 0; i < m.grains.size(); ++i)
+      for (std::size_t j = i + 1; j < m.grains.size(); ++j) {
+        bool bonded = false;
+        for (std::size_t p = 0; p < m.pairs.size(); ++p)
+          bonded |= m.pairs[p].i == static_cast<int>(i) && m.pairs[p].j == static_cast<int>(j) && m.intact[p];
+        if (bonded) continue;
+        const auto at = [&](const std::vector<double>& u, int c) {
+          return (c == 0 ? m.grains[j].x - m.grains[i].x : m.grains[j].y - m.grains[i].y) + (u[3 * j + c] - u[3 * i + c]);
+        };
+        const double ax = at(u0, 0), ay = at(u0, 1), ex = at(u1, 0) - ax, ey = at(u1, 1) - ay;
+        const double ee = ex * ex + ey * ey;
+        const double t = ee > 0 ? std::clamp(-(ax * ex + ay * ey) / ee, 0.0, 1.0) : 0.0;
+        brute = std::min(brute, std::hypot(ax + t * ex, ay + t * ey) / (m.grains[i].radius + m.grains[j].radius));
+      }
+    INFO("trial " << trial << ": shear " << shear << ", turn " << turn << ", carry " << carry << ", rest " << rest);
+    const double found = assembly::closest_approach(m, u0, u1);
+    if (brute < 1) {
+      REQUIRE(found == Approx(brute).epsilon(1e-12));
+    } else {
+      REQUIRE(found >= 1);
+    }
   }
 }
 
