@@ -14,7 +14,7 @@ namespace lagrain::continuation {
 
 // While a critical point is located the corrector is direct: there K_ff is singular by construction,
 // and GMRES on the factor of a nearby state leaves errors its near-null mode magnifies (a symmetric
-// path located at a symmetry-breaking bifurcation drifts off symmetry by 1e-5 instead of 1e-9).
+// path located at a symmetry-breaking bifurcation drifted off symmetry by 1.8e-6 instead of 5e-10).
 struct DirectOnly {
   bool& flag;
   bool was;

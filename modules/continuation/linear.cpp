@@ -67,9 +67,7 @@ bool Tracer::krylov_update(const Tangent* plane, double rel, double& dl) {
     for (int f = 0; f < nf; ++f) b[f] = -ev_.residual[f];
     double den = 1;
     if (plane) {  // v0 = -P^-1 dr/dlambda once per iteration, for the bordered block elimination
-      std::vector<double> mrl(nf);
-      for (int f = 0; f < nf; ++f) mrl[f] = -rl[f];
-      solver_->solve(mrl, v0);
+      v0 = velocity();
       den = wdot(plane->u, v0) + psi2_ * plane->lambda;
     }
     const double d = plane ? psi2_ * plane->lambda : 0;
