@@ -77,6 +77,26 @@ TEST_CASE("ContactGradientAndHessianMatchCentralDifferencesOnBothSidesOfTouching
   REQUIRE(outside > 100);
 }
 
+TEST_CASE("ContactCurvatureIsTheHessianAlongAVector") {
+  std::mt19937_64 rng(11);
+  std::uniform_real_distribution<double> U(-1, 1);
+  int inside = 0;
+  for (int trial = 0; trial < 400; ++trial) {
+    const double ri = 0.3 + 0.2 * (U(rng) + 1), rj = 0.3 + 0.2 * (U(rng) + 1), k = 1 + U(rng) * 0.5;
+    const double L = (ri + rj) * (1 + 0.5 * U(rng)), th = 3.2 * U(rng);
+    const energies::Vec4 w = {U(rng), U(rng), U(rng), U(rng)};
+    energies::Mat4 H;
+    const auto e = energies::contact(ri, rj, k, L * std::cos(th), L * std::sin(th), nullptr, &H);
+    inside += e.active();
+    double wHw = 0;
+    for (int p = 0; p < 4; ++p)
+      for (int q = 0; q < 4; ++q) wHw += w[p] * H[p * 4 + q] * w[q];
+    REQUIRE(energies::contact_curvature(ri, rj, k, L * std::cos(th), L * std::sin(th), w) ==
+            Approx(wHw).epsilon(1e-12).margin(1e-14));
+  }
+  REQUIRE(inside > 100);
+}
+
 TEST_CASE("AssembledContactResidualAndStiffnessMatchDifferencesAndThePatternGrowsOnlyWhenNeeded") {
   // Grain 2 is pushed into the pocket between the clamped grains 0 and 1 through its bond to grain 3.
   testing::TempDir dir;
@@ -137,6 +157,14 @@ rotation = 0.0
     K.multiply(e.data(), Ke.data());
     for (int g = 0; g < m.free(); ++g) REQUIRE(Ke[g] == Approx((ep.residual[g] - em.residual[g]) / (2 * h)).margin(1e-6));
   }
+  // The strain-form curvature (the locator's Rayleigh quotient) is v^T K_ff v, contacts included.
+  as.evaluate(u, 1.0, true, ev);
+  std::vector<double> v(m.free()), Kv(m.free());
+  for (int f = 0; f < m.free(); ++f) v[f] = std::cos(1.3 * f + 0.4);
+  as.matrix().multiply(v.data(), Kv.data());
+  double vKv = 0;
+  for (int f = 0; f < m.free(); ++f) vKv += v[f] * Kv[f];
+  REQUIRE(as.curvature(u, v) == Approx(vKv).epsilon(1e-12));
 }
 
 TEST_CASE("TwoUnbondedGrainsPressedTogetherHaveTheExactEnergyAndReactionAtEveryStep") {

@@ -90,6 +90,49 @@ TEST_CASE("PairHessianMatchesCentralDifferencesOfGradient") {
   }
 }
 
+TEST_CASE("PairCurvatureIsTheHessianAlongAVectorAndTheGradientsDifferenceAlongIt") {
+  std::mt19937_64 rng(4242);
+  std::uniform_real_distribution<double> U(-1, 1);
+  for (int trial = 0; trial < 200; ++trial) {
+    const auto p = random_pair(rng);
+    energies::Vec6 v;
+    for (double& c : v) c = U(rng);
+    energies::Mat6 H;
+    energies::evaluate(p.g, p.k, state_of(p.u), nullptr, &H);
+    double vHv = 0;
+    for (int a = 0; a < 6; ++a)
+      for (int b = 0; b < 6; ++b) vHv += v[a] * H[a * 6 + b] * v[b];
+    const double c = energies::curvature(p.g, p.k, state_of(p.u), v);
+    REQUIRE(c == Approx(vHv).epsilon(1e-12).margin(1e-12));
+    // The gradient's central difference along v, dotted with v: the energy's own second difference
+    // loses 1e-6 to round-off here (the random turns make the bending energy about 100).
+    const double h = 1e-5;
+    auto up = p.u, um = p.u;
+    for (int a = 0; a < 6; ++a) up[a] += h * v[a], um[a] -= h * v[a];
+    energies::Vec6 gp, gm;
+    energies::evaluate(p.g, p.k, state_of(up), &gp, nullptr);
+    energies::evaluate(p.g, p.k, state_of(um), &gm, nullptr);
+    double along = 0;
+    for (int a = 0; a < 6; ++a) along += v[a] * (gp[a] - gm[a]) / (2 * h);
+    REQUIRE(c == Approx(along).epsilon(1e-7).margin(1e-9));
+  }
+}
+
+TEST_CASE("PairCurvatureAlongARigidTurnOfAStiffCompressedPairIsExactToItsOwnRoundOff") {
+  // Touching grains r = 1/2 along an axis, shortened by delta = 2^-27 (exact in binary, as every
+  // coordinate here), a = c = 1e5 >> b = 1; v turns the pair rigidly about grain i. Along the straight
+  // line u + t v the stretch is -delta + (1 - delta) t^2/2 + O(t^4), the slide O(t^3) and the bend 0,
+  // so E''(0) = -a delta (1 - delta): 1e-8 of the terms a |v|^2 that v^T (H v) adds up and cancels.
+  const double a = 1e5, delta = std::ldexp(1.0, -27), L = 1 - delta;
+  const double axes[4][2] = {{1, 0}, {0, 1}, {-1, 0}, {0, -1}};
+  for (const auto& n : axes) {
+    const PairGeometry g{0.5, 0.5, n[0], n[1], 0.0, n[0], n[1]};
+    const PairState st{L * n[0], L * n[1], 0.0, 0.0};
+    const energies::Vec6 v = {0, 0, 1, -L * n[1], L * n[0], 1};
+    CHECK(energies::curvature(g, {a, 1.0, a}, st, v) == Approx(-a * delta * (1 - delta)).epsilon(1e-13));
+  }
+}
+
 TEST_CASE("EnergyPartsAreTheQuadraticLawOfTheStrains") {
   // Eqs. (1)-(4) written out here with angles (atan2): beta_k = alpha_k + alpha0 - alpha_bar, an
   // independent route to what the pair law computes with the addition formulas.

@@ -162,6 +162,26 @@ TEST_CASE("Mumps: a heterogeneous shear traced by Riks on MUMPS is CHOLMOD's pat
   }
 }
 
+TEST_CASE("Mumps: the Euler column's bifurcation is located alike by CHOLMOD and MUMPS", "[mumps]") {
+  // a = c = 1e5 against b = 1: K_ff's condition is about 1e11 at the bifurcation, where a
+  // factorisation's inertia and v^T (K v) are wrong by eps |K|; located on the strain-form Rayleigh
+  // quotient the two factorisations agree to 4.4e-14 (on their own inertia they differed by 2.9e-7).
+  if (!linalg::mumps_built()) return;
+  const auto sc = scene::load_scene(fs::path(LAGRAIN_SOURCE_DIR) / "gallery" / "euler-column.toml");
+  const auto model = assembly::build_model(sc);
+  auto cholmod = sc.path, mumps = sc.path;
+  cholmod.factorization = scene::Factorization::cholmod;
+  mumps.factorization = scene::Factorization::mumps;
+  const auto a = testing::trace_all(model, cholmod), b = testing::trace_all(model, mumps);
+  REQUIRE(a.summary.critical.size() == 1);
+  REQUIRE(b.summary.critical.size() == 1);
+  const double la = a.summary.critical[0].lambda, lb = b.summary.critical[0].lambda;
+  CHECK(std::abs(la - lb) <= 1e-10 * std::abs(la));
+  CHECK(la == Approx(5.14e-8).epsilon(0.01));  // Euler's clamped-free column (the scene's comment)
+  REQUIRE(a.steps.size() == b.steps.size());
+  for (std::size_t k = 0; k < a.steps.size(); ++k) CHECK(a.steps[k].negative_eigenvalues == b.steps[k].negative_eigenvalues);
+}
+
 namespace {
 
 #ifndef LAGRAIN_MPIEXEC
@@ -175,74 +195,56 @@ double relative(double a, double b) {
   return m > 0 ? std::abs(a - b) / m : 0.0;
 }
 
-// The largest relative difference of each compared column (lambda, energy, stretch, bend, slide)
-// between two paths of the same rows.
-std::vector<double> spread(const std::vector<output::PathRow>& a, const std::vector<output::PathRow>& b) {
-  std::vector<double> worst(5, 0.0);
-  for (std::size_t k = 0; k < std::min(a.size(), b.size()); ++k) {
-    const double d[] = {relative(a[k].lambda, b[k].lambda), relative(a[k].energy, b[k].energy),
-                        relative(a[k].stretch, b[k].stretch), relative(a[k].bend, b[k].bend),
-                        relative(a[k].slide, b[k].slide)};
-    for (int c = 0; c < 5; ++c) worst[c] = std::max(worst[c], d[c]);
-  }
-  return worst;
-}
-
 // The scene run serially (CHOLMOD, the default) and under mpirun -n 2 (MUMPS, the default there)
-// writes the same path: the same rows, inertia and events exactly; lambdas and energies to 1e-9
-// (located critical points 1e-8), or, where the path itself is that sensitive, to no worse than 10
-// times what two serial factorisations of the same matrices (CHOLMOD and MUMPS on one process)
-// already differ by. Returns that serial spread.
-std::vector<double> same_path_on_two_ranks(const std::string& scene_text) {
+// writes the same path: the same rows, iterations, inertia and events exactly; lambdas and energies
+// to 1e-9 relative, a located critical point's lambda to 1e-8. The parts stretch, bend and slide are
+// compared against the row's energy: the stretch of a nearly inextensible column is a millionth of
+// its energy and known to the energy's precision, not to its own.
+// Not yet met (issue 15 stays open): the first state of a switched branch. On the Euler column it
+// agrees to 4.9e-8 only (lambda 2.7e-5, 1.3e-12 apart): its station on the new branch follows from the
+// switch direction, which comes from solves with K_ff at the bifurcation point (condition about
+// 1e11 there: a = c = 1e5 against bending eigenvalues of 5e-6), and two factorisations give that
+// direction to about 1e-7. That row is held to 1e-7 here so that it cannot get worse unseen.
+void same_path_on_two_ranks(const std::string& scene_text) {
   testing::TempDir dir;
   dir.write("scene.toml", scene_text);
-  std::string mumps_text = scene_text;
-  const auto at = mumps_text.find("[path]\n");
-  REQUIRE(at != std::string::npos);
-  mumps_text.insert(at + 7, "factorization = \"mumps\"\n");
-  dir.write("mumps.toml", mumps_text);
   fs::create_directories(dir.path / "io");
   const auto serial = testing::run_binary(dir, "run scene.toml --out serial --no-frames");
   REQUIRE(serial.status == 0);
-  REQUIRE(testing::run_binary(dir, "run mumps.toml --out one --no-frames").status == 0);
   const auto mpi = testing::run_binary(dir, "run scene.toml --out mpi --no-frames", kMpirun + " -n 2");
   INFO(mpi.err);
   REQUIRE(mpi.status == 0);
-  const auto a = output::read_path(dir.path / "serial" / "path.csv"), b = output::read_path(dir.path / "mpi" / "path.csv"),
-             one = output::read_path(dir.path / "one" / "path.csv");
+  const auto a = output::read_path(dir.path / "serial" / "path.csv"), b = output::read_path(dir.path / "mpi" / "path.csv");
   CHECK(testing::read(dir.path / "serial" / "summary.txt").find("CHOLMOD") != std::string::npos);
-  CHECK(testing::read(dir.path / "one" / "summary.txt").find("MUMPS on 1 rank") != std::string::npos);
   CHECK(testing::read(dir.path / "mpi" / "summary.txt").find("MUMPS on 2 ranks") != std::string::npos);
   REQUIRE(a.size() == b.size());
-  REQUIRE(a.size() == one.size());
   REQUIRE(a.size() > 5);
-  const std::vector<double> serial_spread = spread(a, one);
+  const std::string critical_points = testing::read(dir.path / "serial" / "summary.txt");
   for (std::size_t k = 0; k < a.size(); ++k) {
-    INFO("step " << a[k].step);
+    INFO("step " << a[k].step << ", lambda " << a[k].lambda);
     const bool critical = a[k].event == continuation::Event::limit || a[k].event == continuation::Event::bifurcation;
-    const double d[] = {relative(a[k].lambda, b[k].lambda), relative(a[k].energy, b[k].energy),
-                        relative(a[k].stretch, b[k].stretch), relative(a[k].bend, b[k].bend),
-                        relative(a[k].slide, b[k].slide)};
-    for (int c = 0; c < 5; ++c) {
-      INFO("column " << c << " (lambda, energy, stretch, bend, slide)");
-      CHECK(d[c] <= std::max(c == 0 && critical ? 1e-8 : 1e-9, 10 * serial_spread[c]));
-    }
+    const bool first_switched = k > 0 && a[k - 1].event == continuation::Event::bifurcation &&
+                                critical_points.find("switched") != std::string::npos;
+    const double bound = first_switched ? 1e-7 : 1e-9;
+    CHECK(relative(a[k].lambda, b[k].lambda) <= (critical ? 1e-8 : bound));
+    CHECK(relative(a[k].energy, b[k].energy) <= bound);
+    const double scale = std::max(std::abs(a[k].energy), std::abs(b[k].energy));
+    CHECK(std::abs(a[k].stretch - b[k].stretch) <= bound * scale);
+    CHECK(std::abs(a[k].bend - b[k].bend) <= bound * scale);
+    CHECK(std::abs(a[k].slide - b[k].slide) <= bound * scale);
     CHECK(a[k].step == b[k].step);
     CHECK(a[k].iterations == b[k].iterations);
     CHECK(a[k].negative_eigenvalues == b[k].negative_eigenvalues);
-    CHECK(a[k].negative_eigenvalues == one[k].negative_eigenvalues);
     CHECK(a[k].event == b[k].event);
   }
   // One summary line: the serving rank wrote nothing.
   CHECK(std::count(mpi.out.begin(), mpi.out.end(), '\n') == std::count(serial.out.begin(), serial.out.end(), '\n'));
-  return serial_spread;
 }
 
 }  // namespace
 
 TEST_CASE("Mumps on 2 ranks: a heterogeneous hexagonal shear under load control is the serial path", "[.mpi]") {
-  // Well conditioned: the two serial factorisations agree to round-off, so the 1e-9 bound is the one.
-  const auto serial_spread = same_path_on_two_ranks(R"(
+  same_path_on_two_ranks(R"(
 [grains]
 lattice = "hexagonal"
 nx = 16
@@ -265,15 +267,12 @@ rotation = 0.0
 method = "newton"
 step = 0.1
 )");
-  for (const double d : serial_spread) CHECK(d < 1e-10);
 }
 
 TEST_CASE("Mumps on 2 ranks: the Euler column under Riks is the serial path, its bifurcation too", "[.mpi]") {
-  // a = c = 1e5 against b = 1: the bifurcation's lambda is as sensitive to round-off as the smallest
-  // eigenvalue of K_ff against its norm; CHOLMOD and MUMPS on one process differ there by about 5e-7.
-  const auto serial_spread = same_path_on_two_ranks(testing::read(fs::path(LAGRAIN_SOURCE_DIR) / "gallery" / "euler-column.toml"));
-  UNSCOPED_INFO("serial spread of lambda " << serial_spread[0]);
-  CHECK(serial_spread[0] < 1e-5);
+  // a = c = 1e5 against b = 1: the bifurcation is located on the strain-form Rayleigh quotient, which
+  // two factorisations give alike (4.4e-14 apart; on their own inertia and v^T (K v), 2.9e-7).
+  same_path_on_two_ranks(testing::read(fs::path(LAGRAIN_SOURCE_DIR) / "gallery" / "euler-column.toml"));
 }
 
 TEST_CASE("Mumps on 2 ranks: ranks that read different scenes are refused, nothing written", "[.mpi]") {

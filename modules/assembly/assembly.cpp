@@ -190,4 +190,17 @@ void Assembler::evaluate(const std::vector<double>& u, double lambda, bool want_
   out.reference_norm = std::max({std::sqrt(ss), std::abs(lambda) * std::sqrt(ff), m.force_scale});
 }
 
+double Assembler::curvature(const std::vector<double>& u, const std::vector<double>& v) const {
+  const Model& m = model_;
+  std::vector<double> all(m.dofs(), 0.0);
+  for (int f = 0; f < m.free(); ++f) all[m.free_dofs[f]] = v[f];
+  double sum = 0;
+  for (std::size_t p = 0; p < m.pairs.size(); ++p) {
+    const int di = 3 * m.pairs[p].i, dj = 3 * m.pairs[p].j;
+    const energies::Vec6 w = {all[di], all[di + 1], all[di + 2], all[dj], all[dj + 1], all[dj + 2]};
+    sum += energies::curvature(m.geometry[p], m.constants[p], pair_state(m, p, u), w);
+  }
+  return sum + contact_curvature(u, all);
+}
+
 }  // namespace lagrain::assembly

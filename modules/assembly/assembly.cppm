@@ -111,6 +111,10 @@ class Assembler {
   // assembles K_ff into matrix() and dr_dlambda.
   void evaluate(const std::vector<double>& u, double lambda, bool want_matrix, Evaluation& out);
   const linalg::SymmetricMatrix& matrix() const { return matrix_; }
+  // v^T K_ff v at u for v on the free unknowns, pair by pair in strain form (energies::curvature):
+  // the Rayleigh quotient of a near-null mode to round-off of its own size, where v^T (K_ff v) has
+  // round-off of a |v|^2. Contacts are the candidates of the last evaluate.
+  double curvature(const std::vector<double>& u, const std::vector<double>& v) const;
   const Model& model() const { return model_; }
   int colours() const { return static_cast<int>(colour_start_.size()) - 1; }
   // Per-pair energies of the last evaluation (for colouring and output).
@@ -140,7 +144,14 @@ class Assembler {
   int patterns_ = 0;
   void build_pattern();                  // K_ff's pattern and the pairs' slots, from pairs + pattern_contacts_
   bool detect(const std::vector<double>& u);  // candidates_ at u, growing the pattern; false if not finite
+  // Verlet's skin: the unknowns and intact flags of the last detection, and how far (candidate_reach
+  // times the smallest radius) a grain may move from there before the candidates must be found again.
+  std::vector<double> detected_at_;
+  std::vector<char> detected_intact_;
+  double skin_ = 0;
+  bool within_skin(const std::vector<double>& u) const;
   void add_contacts(const std::vector<double>& u, bool want_matrix, Evaluation& out);
+  double contact_curvature(const std::vector<double>& u, const std::vector<double>& v) const;  // v on all unknowns
 };
 
 // The kinematics of pair p at the unknowns u: the centre difference as (G_j - G_i) + (u_j - u_i),

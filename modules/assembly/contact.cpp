@@ -148,11 +148,36 @@ void Assembler::hold_contacts(const std::vector<int>& flat) {
   build_pattern();
 }
 
+// A pair outside the candidates was more than (r_i + r_j)(1 + candidate_reach) apart at the last
+// detection; after each grain moved at most candidate_reach r_min it is still more than r_i + r_j
+// apart: it cannot touch, and the candidates serve as they are (the same contacts, the same bits).
+bool Assembler::within_skin(const std::vector<double>& u) const {
+  if (detected_at_.size() != u.size() || model_.intact != detected_intact_) return false;
+  const double s2 = skin_ * skin_;
+  for (std::size_t k = 0; k < model_.grains.size(); ++k) {
+    const double dx = u[3 * k] - detected_at_[3 * k], dy = u[3 * k + 1] - detected_at_[3 * k + 1];
+    if (!(dx * dx + dy * dy <= s2)) return false;  // also when not finite
+  }
+  for (const auto& c : candidates_) {  // coincident centres, as near_pairs refuses them
+    const auto d = difference(model_, c[0], c[1], u);
+    if (!(std::hypot(d[0], d[1]) > 1e-12 * (model_.grains[c[0]].radius + model_.grains[c[1]].radius))) return false;
+  }
+  return true;
+}
+
 bool Assembler::detect(const std::vector<double>& u) {
+  if (within_skin(u)) return true;
+  detected_at_.clear();
   if (!near_pairs(model_, u, 0, candidate_reach, candidates_, model_.intact)) {
     candidates_.clear();
     return false;
   }
+  if (skin_ == 0) {
+    skin_ = INFINITY;
+    for (const auto& g : model_.grains) skin_ = std::min(skin_, candidate_reach * g.radius);
+  }
+  detected_at_ = u;
+  detected_intact_ = model_.intact;
   const auto outside = [&](const std::array<int, 3>& c) {
     return c[2] < 0 && !std::binary_search(held_.begin(), held_.end(), std::array<int, 2>{c[0], c[1]});
   };
@@ -198,6 +223,18 @@ void Assembler::add_contacts(const std::vector<double>& u, bool want_matrix, Eva
       kfp_ubar_[dof[a]] += sum;
     }
   }
+}
+
+double Assembler::contact_curvature(const std::vector<double>& u, const std::vector<double>& v) const {
+  const Model& m = model_;
+  double sum = 0;
+  for (const auto& c : candidates_) {
+    const int i = c[0], j = c[1];
+    const auto d = difference(m, i, j, u);
+    sum += energies::contact_curvature(m.grains[i].radius, m.grains[j].radius, m.contact_stiffness, d[0], d[1],
+                                       {v[3 * i], v[3 * i + 1], v[3 * j], v[3 * j + 1]});
+  }
+  return sum;
 }
 
 }  // namespace lagrain::assembly

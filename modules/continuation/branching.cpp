@@ -122,7 +122,7 @@ std::optional<Summary> Tracer::on_turning_branch_point(Solved& s0, Solved s1, Lo
   const int negative = s1.negative, lambda_sign = sign(s1.t.lambda);
   Solved sc = locate_limit(s0, loop.t0, loop.ds, std::move(s1), true);
   evaluate(sc.x);  // its factorisation, for the mode (a singular one keeps the last mode)
-  if (factorize(Refactor::mode) != linalg::FactorStatus::singular) sc.mu = nearest_eigenvalue(mode_);
+  if (factorize(Refactor::mode) != linalg::FactorStatus::singular) sc.mu = nearest_eigenvalue(sc.x, mode_);
   sc.mode = mode_;
   sc.t = known_tangent(sc, loop.t0);
   const bool switching = o_.branch == scene::Branch::switch_branch;

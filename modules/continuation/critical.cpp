@@ -64,12 +64,12 @@ Solved Tracer::locate_limit(const Solved& s0, const Tangent& t0, double ds, Solv
 // that its next step does not cross the same eigenvalue again).
 Solved Tracer::locate_bifurcation(const Solved& s0, const Tangent& t0, double ds, Solved s1, Solved* beyond) {
   const DirectOnly direct(direct_only_);
-  const int before = s0.negative, upward = s1.negative > before ? 1 : -1;
-  s1.mu = nearest_eigenvalue(mode_);  // s1's factorisation is the current one
+  const int before = s0.negative, after = s1.negative, upward = after > before ? 1 : -1;
+  s1.mu = nearest_eigenvalue(s1.x, mode_);  // s1's factorisation is the current one
   s1.mode = mode_;
   Solved sa;
   if (!advance(s0, t0, 0.0, false, sa)) return s1;
-  sa.mu = nearest_eigenvalue(mode_);
+  sa.mu = nearest_eigenvalue(sa.x, mode_);
   sa.mode = mode_;
   Solved sb = std::move(s1), point;
   bool a_interior = false, singular = false;
@@ -90,9 +90,19 @@ Solved Tracer::locate_bifurcation(const Solved& s0, const Tangent& t0, double ds
       singular = true;
       return Side::stop;
     }
-    sc.mu = nearest_eigenvalue(mode_);
+    sc.mu = nearest_eigenvalue(sc.x, mode_);
     sc.mode = mode_;
     fc = sc.mu;
+    // Within a factorisation's round-off of zero (eps times K's entries, times a growth allowance) the
+    // inertia may count the crossing eigenvalue on the wrong side; mu, exact to its own size, says,
+    // when it is the crossing eigenvalue: the bracket's ends have its two signs and their modes are
+    // this one (past several crossings another eigenvalue can be nearer zero).
+    const auto same_mode = [&](const Solved& e) {
+      return e.mode.size() == sc.mode.size() && std::abs(linalg::dot(e.mode, sc.mode)) >= same_mode_overlap;
+    };
+    if ((sc.negative == before || sc.negative == after) && std::abs(sc.mu) <= inertia_round_off * largest_entry() &&
+        upward * sa.mu > 0 && upward * sb.mu < 0 && same_mode(sa) && same_mode(sb))
+      sc.negative = upward * sc.mu > 0 ? before : after;
     if (sc.negative == before) {
       sa = std::move(sc);
       a_interior = true;

@@ -2,6 +2,7 @@
 // rotation-weighted arc-length metric, inverse iteration for the eigenvalue nearest zero, and the
 // summary's closing figures.
 module;
+#include <algorithm>
 #include <chrono>
 #include <cmath>
 #include <memory>
@@ -113,7 +114,7 @@ void Tracer::flip(Tangent& t) {
 // vector, warm-started from `mode` (the previous one) when it has the right size. A generic vector
 // is mixed into the warm start: a symmetric structure's previous mode may be an exact eigenvector
 // of another eigenvalue (the symmetric fold mode of an arch), with no component of the one sought.
-double Tracer::nearest_eigenvalue(std::vector<double>& mode) {
+double Tracer::nearest_eigenvalue(const Point& x, std::vector<double>& mode) {
   const int nf = m_.free();
   const bool warm = static_cast<int>(mode.size()) == nf;
   if (!warm) mode.assign(nf, 0.0);
@@ -132,9 +133,16 @@ double Tracer::nearest_eigenvalue(std::vector<double>& mode) {
     if (it > 0 && std::abs(next - estimate) <= eigen_tolerance * std::abs(next)) break;
     estimate = next;
   }
-  std::vector<double> Kv(nf);
-  asm_->matrix().multiply(mode.data(), Kv.data());
-  return linalg::dot(mode, Kv);  // Rayleigh quotient of the converged vector
+  // The Rayleigh quotient of the converged vector, in strain form: a near-null mode of a stiff
+  // pair law (a, c >> b) has v^T (K v) wrong by eps a, which moved the Euler column's located
+  // bifurcation by 2e-7 between two factorisations; this is exact to eps of mu's own terms.
+  return asm_->curvature(x.u, mode);
+}
+
+double Tracer::largest_entry() const {
+  double m = 0;
+  for (const double v : asm_->matrix().values) m = std::max(m, std::abs(v));
+  return m;
 }
 
 // Copies the evaluation at the converged point (later evaluations overwrite ev_).

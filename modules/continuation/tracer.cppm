@@ -32,6 +32,12 @@ inline constexpr int max_refinements = 40;
 inline constexpr double energy_mismatch = 0.05;
 // Residual growths in one corrector before it is taken as diverging and the step cut back.
 inline constexpr int diverging_growths = 3;
+// An eigenvalue within this times K_ff's largest entry of zero (about 100 eps |K|: backward error
+// and pivot growth) may have the wrong sign in a factorisation's inertia: the bifurcation locator
+// decides its side by the strain-form Rayleigh quotient there.
+inline constexpr double inertia_round_off = 1e-14;
+// Two unit modes with |a . b| at least this are the same eigenvector (the crossing one).
+inline constexpr double same_mode_overlap = 0.99;
 // Trial points at most per location (fold; bifurcation and failure threshold).
 inline constexpr int limit_trials = 60, locate_trials = 100;
 // Pairs within this (relative) of their threshold fail together with the first.
@@ -163,7 +169,8 @@ class Tracer {
   Tangent normalised(Tangent t) const;
   void setup_norm();
   static void flip(Tangent& t);
-  double nearest_eigenvalue(std::vector<double>& mode);
+  double nearest_eigenvalue(const Point& x, std::vector<double>& mode);
+  double largest_entry() const;  // max |K_ff| of the current matrix
   void keep(Solved& s) const;
   double lambda_scale(double lambda) const;
   Summary finish(Termination t, std::string message);

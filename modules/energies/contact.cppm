@@ -52,4 +52,15 @@ inline ContactEnergy contact(double ri, double rj, double k, double dx, double d
   return out;
 }
 
+// The contact energy's second derivative along v = (v_xi, v_yi, v_xj, v_yj), in strain form as
+// energies::curvature: k (n . w)^2 - (k p / |d|) (n x w)^2 with w = v_j - v_i.
+inline double contact_curvature(double ri, double rj, double k, double dx, double dy, const Vec4& v) {
+  const double L = std::hypot(dx, dy);
+  const double beyond = ri + rj - L - contact_round_off * (ri + rj);
+  if (!(beyond > 0) || !(L > 0)) return 0;
+  const double nx = dx / L, ny = dy / L, wx = v[2] - v[0], wy = v[3] - v[1];
+  const double along = nx * wx + ny * wy, across = nx * wy - ny * wx;
+  return k * along * along - k * beyond / L * across * across;
+}
+
 }  // namespace lagrain::energies

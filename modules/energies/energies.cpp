@@ -48,32 +48,13 @@ Side side(const PairGeometry& g, double alpha, double nx, double ny) {
   return s;
 }
 
-}  // namespace
-
-Strains strains(const PairGeometry& g, const PairState& st) {
-  const double L = std::hypot(st.dx, st.dy);
-  const double nx = st.dx / L, ny = st.dy / L;
-  const Side si = side(g, st.alpha_i, nx, ny), sj = side(g, st.alpha_j, nx, ny);
-  return {L - g.ri * si.cosb - g.rj * sj.cosb - g.l0, st.alpha_j - st.alpha_i,
-          g.ri * si.sinb + g.rj * sj.sinb};
-}
-
-PairEnergy energy(const PairGeometry& g, const PairConstants& k, const PairState& s) {
-  const Strains e = strains(g, s);
-  return {0.5 * k.a * e.stretch * e.stretch, 0.5 * k.b * e.bend * e.bend,
-          0.5 * k.c * e.slide * e.slide};
-}
-
-PairEnergy evaluate(const PairGeometry& g, const PairConstants& k, const PairState& st,
-                    Vec6* gradient, Mat6* hessian) {
-  const bool H = hessian != nullptr;
+// The stretch dl = L - sum r_k cos beta_k - l0 and the slide dg = sum r_k sin beta_k as jets in q
+// (with their Hessians when H).
+void strain_jets(const PairGeometry& g, const PairState& st, bool H, Jet& dl, Jet& dg) {
   const double L = std::hypot(st.dx, st.dy);
   const double nx = st.dx / L, ny = st.dy / L;
   const Side s[2] = {side(g, st.alpha_i, nx, ny), side(g, st.alpha_j, nx, ny)};
   const double r[2] = {g.ri, g.rj};
-
-  // Stretch dl = L - sum r_k cos beta_k - l0 and slide dg = sum r_k sin beta_k, as jets in q.
-  Jet dl, dg;
   dl.value = L - g.l0;
   dl.grad[0] = nx;
   dl.grad[1] = ny;
@@ -108,6 +89,29 @@ PairEnergy evaluate(const PairGeometry& g, const PairConstants& k, const PairSta
       dg.hess[a * 4 + a] -= r[k2] * sk.sinb;
     }
   }
+}
+
+}  // namespace
+
+Strains strains(const PairGeometry& g, const PairState& st) {
+  const double L = std::hypot(st.dx, st.dy);
+  const double nx = st.dx / L, ny = st.dy / L;
+  const Side si = side(g, st.alpha_i, nx, ny), sj = side(g, st.alpha_j, nx, ny);
+  return {L - g.ri * si.cosb - g.rj * sj.cosb - g.l0, st.alpha_j - st.alpha_i,
+          g.ri * si.sinb + g.rj * sj.sinb};
+}
+
+PairEnergy energy(const PairGeometry& g, const PairConstants& k, const PairState& s) {
+  const Strains e = strains(g, s);
+  return {0.5 * k.a * e.stretch * e.stretch, 0.5 * k.b * e.bend * e.bend,
+          0.5 * k.c * e.slide * e.slide};
+}
+
+PairEnergy evaluate(const PairGeometry& g, const PairConstants& k, const PairState& st,
+                    Vec6* gradient, Mat6* hessian) {
+  const bool H = hessian != nullptr;
+  Jet dl, dg;
+  strain_jets(g, st, H, dl, dg);
   const double db = st.alpha_j - st.alpha_i;
 
   PairEnergy out{0.5 * k.a * dl.value * dl.value, 0.5 * k.b * db * db,
@@ -139,6 +143,23 @@ PairEnergy evaluate(const PairGeometry& g, const PairConstants& k, const PairSta
     for (int p = 0; p < 6; ++p)
       for (int q = 0; q < 6; ++q) (*hessian)[p * 6 + q] = sg[p] * sg[q] * h4[qi[p] * 4 + qi[q]];
   return out;
+}
+
+double curvature(const PairGeometry& g, const PairConstants& k, const PairState& st, const Vec6& v) {
+  Jet dl, dg;
+  strain_jets(g, st, true, dl, dg);
+  const std::array<double, 4> q = {v[3] - v[0], v[4] - v[1], v[2], v[5]};  // q = B v
+  // k (e'' along q) = k [(grad e . q)^2 + e q^T hess(e) q]
+  const auto along = [&](const Jet& e) {
+    double slope = 0, bend = 0;
+    for (int p = 0; p < 4; ++p) {
+      slope += e.grad[p] * q[p];
+      for (int r = 0; r < 4; ++r) bend += q[p] * e.hess[p * 4 + r] * q[r];
+    }
+    return slope * slope + e.value * bend;
+  };
+  const double turn = q[3] - q[2];
+  return k.a * along(dl) + k.b * turn * turn + k.c * along(dg);
 }
 
 }  // namespace lagrain::energies

@@ -43,5 +43,9 @@ PairEnergy energy(const PairGeometry& g, const PairConstants& k, const PairState
 // Energy, gradient and (when hessian != nullptr) Hessian in one pass.
 PairEnergy evaluate(const PairGeometry& g, const PairConstants& k, const PairState& s,
                     Vec6* gradient, Mat6* hessian);
+// v^T H v, the energy's second derivative along v, in strain form: sum k_m [(grad e_m . v)^2 +
+// e_m v^T hess(e_m) v]. Unlike v^T (H v) it forms no terms of size a |v|^2 that cancel: along a nearly
+// inextensible mode (a, c >> b) it is exact to round-off of its own size, not of a's.
+double curvature(const PairGeometry& g, const PairConstants& k, const PairState& s, const Vec6& v);
 
 }  // namespace lagrain::energies

@@ -109,6 +109,10 @@ int available_cores();
 Threads use_threads(int given);
 // The last setting (before any: the runtime's own).
 Threads threads();
+// A threaded OpenBLAS's own count for what follows (nothing without one): one during CHOLMOD's
+// supernodal solves, whose BLAS-2 call per supernode is too small to share, so the second thread
+// only spun in sched_yield (10^6 grains: 77 solves took 47.5 s on 2 threads, 41.1 s on one).
+void blas_threads(int n);
 
 // MPI (mpi.cpp): rank 0 runs the path and drives the factorisation; the other ranks serve it.
 struct Ranks {

@@ -212,8 +212,11 @@ struct SparseSolver::Impl {
       B.x = const_cast<double*>(b.data());
       B.xtype = CHOLMOD_REAL;
       B.dtype = CHOLMOD_DOUBLE;
-      if (!cholmod_solve2(CHOLMOD_A, active, &B, nullptr, &x, nullptr, &y, &e, &common) || !x || x->nrow != b.size())
-        return fail(SolveStatus::failed);
+      const bool threaded = active->is_super && threads().used > 1;
+      if (threaded) blas_threads(1);  // see blas_threads
+      const bool solved = cholmod_solve2(CHOLMOD_A, active, &B, nullptr, &x, nullptr, &y, &e, &common);
+      if (threaded) blas_threads(threads().used);
+      if (!solved || !x || x->nrow != b.size()) return fail(SolveStatus::failed);
       const double* xs = static_cast<const double*>(x->x);
       out.assign(xs, xs + b.size());
     }

@@ -72,9 +72,14 @@ Threads use_threads(int given) {
   omp_set_num_threads(t.used);
   omp_set_max_active_levels(t.used > 1 ? 1 : 0);  // one thread: CHOLMOD's loops too (their num_threads(4) aside)
   // A threaded OpenBLAS keeps a pool of its own: the same count (absent from the process: nothing).
-  if (auto set = reinterpret_cast<void (*)(int)>(dlsym(RTLD_DEFAULT, "openblas_set_num_threads"))) set(t.used);
+  blas_threads(t.used);
   current = t;
   return t;
+}
+
+void blas_threads(int n) {
+  static const auto set = reinterpret_cast<void (*)(int)>(dlsym(RTLD_DEFAULT, "openblas_set_num_threads"));
+  if (set) set(n);
 }
 
 Threads threads() { return current.used > 0 ? current : Threads{0, available_cores(), omp_get_max_threads()}; }
