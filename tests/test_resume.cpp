@@ -70,7 +70,8 @@ int interrupt_run(const fs::path& scene, const fs::path& out, int rows, int sig)
 // the whole FILE; the resumed run removes it (require_no_temporaries).
 void require_whole(const fs::path& out) {
   const int grains = lines(out / "model" / "grains.csv") - 1;
-  for (const auto& e : fs::directory_iterator(out / "states")) REQUIRE(lines(e.path()) == grains + 1);
+  for (const auto& e : fs::directory_iterator(out / "states"))
+    if (e.path().extension() != ".tmp") REQUIRE(lines(e.path()) == grains + 1);  // a .tmp may be cut anywhere
   REQUIRE(io::read_csv(out / "path.csv").header.size() == 14);  // the reader refuses a row of other length
 }
 
