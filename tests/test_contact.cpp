@@ -93,6 +93,13 @@ TEST_CASE("ContactCurvatureIsTheHessianAlongAVector") {
       for (int q = 0; q < 4; ++q) wHw += w[p] * H[p * 4 + q] * w[q];
     REQUIRE(energies::contact_curvature(ri, rj, k, L * std::cos(th), L * std::sin(th), w) ==
             Approx(wHw).epsilon(1e-12).margin(1e-14));
+    energies::Vec4 Hw;
+    energies::contact_apply(ri, rj, k, L * std::cos(th), L * std::sin(th), w, Hw);
+    for (int p = 0; p < 4; ++p) {
+      double row = 0;
+      for (int q = 0; q < 4; ++q) row += H[p * 4 + q] * w[q];
+      REQUIRE(Hw[p] == Approx(row).epsilon(1e-12).margin(1e-14));
+    }
   }
   REQUIRE(inside > 100);
 }
@@ -165,6 +172,9 @@ rotation = 0.0
   double vKv = 0;
   for (int f = 0; f < m.free(); ++f) vKv += v[f] * Kv[f];
   REQUIRE(as.curvature(u, v) == Approx(vKv).epsilon(1e-12));
+  std::vector<double> applied;
+  as.apply(u, v, applied);
+  for (int f = 0; f < m.free(); ++f) REQUIRE(applied[f] == Approx(Kv[f]).epsilon(1e-12).margin(1e-13));
 }
 
 TEST_CASE("TwoUnbondedGrainsPressedTogetherHaveTheExactEnergyAndReactionAtEveryStep") {

@@ -104,6 +104,13 @@ TEST_CASE("PairCurvatureIsTheHessianAlongAVectorAndTheGradientsDifferenceAlongIt
       for (int b = 0; b < 6; ++b) vHv += v[a] * H[a * 6 + b] * v[b];
     const double c = energies::curvature(p.g, p.k, state_of(p.u), v);
     REQUIRE(c == Approx(vHv).epsilon(1e-12).margin(1e-12));
+    energies::Vec6 Hv;
+    energies::apply(p.g, p.k, state_of(p.u), v, Hv);
+    for (int a = 0; a < 6; ++a) {
+      double row = 0;
+      for (int b = 0; b < 6; ++b) row += H[a * 6 + b] * v[b];
+      REQUIRE(Hv[a] == Approx(row).epsilon(1e-12).margin(1e-11));
+    }
     // The gradient's central difference along v, dotted with v: the energy's own second difference
     // loses 1e-6 to round-off here (the random turns make the bending energy about 100).
     const double h = 1e-5;

@@ -165,7 +165,7 @@ TEST_CASE("Mumps: a heterogeneous shear traced by Riks on MUMPS is CHOLMOD's pat
 TEST_CASE("Mumps: the Euler column's bifurcation is located alike by CHOLMOD and MUMPS", "[mumps]") {
   // a = c = 1e5 against b = 1: K_ff's condition is about 1e11 at the bifurcation, where a
   // factorisation's inertia and v^T (K v) are wrong by eps |K|; located on the strain-form Rayleigh
-  // quotient the two factorisations agree to 4.4e-14 (on their own inertia they differed by 2.9e-7).
+  // quotient the two factorisations agree to 3.3e-15 (on their own inertia they differed by 2.9e-7).
   if (!linalg::mumps_built()) return;
   const auto sc = scene::load_scene(fs::path(LAGRAIN_SOURCE_DIR) / "gallery" / "euler-column.toml");
   const auto model = assembly::build_model(sc);
@@ -200,11 +200,9 @@ double relative(double a, double b) {
 // to 1e-9 relative, a located critical point's lambda to 1e-8. The parts stretch, bend and slide are
 // compared against the row's energy: the stretch of a nearly inextensible column is a millionth of
 // its energy and known to the energy's precision, not to its own.
-// Not yet met (issue 15 stays open): the first state of a switched branch. On the Euler column it
-// agrees to 4.9e-8 only (lambda 2.7e-5, 1.3e-12 apart): its station on the new branch follows from the
-// switch direction, which comes from solves with K_ff at the bifurcation point (condition about
-// 1e11 there: a = c = 1e5 against bending eigenvalues of 5e-6), and two factorisations give that
-// direction to about 1e-7. That row is held to 1e-7 here so that it cannot get worse unseen.
+// The first state of a switched branch is the most sensitive row (its station follows from the
+// bifurcation's mode): with the mode as the factor gave it, it was 4.9e-8 apart on the Euler column;
+// refined against the strain-form residual, 1.8e-13.
 void same_path_on_two_ranks(const std::string& scene_text) {
   testing::TempDir dir;
   dir.write("scene.toml", scene_text);
@@ -219,13 +217,10 @@ void same_path_on_two_ranks(const std::string& scene_text) {
   CHECK(testing::read(dir.path / "mpi" / "summary.txt").find("MUMPS on 2 ranks") != std::string::npos);
   REQUIRE(a.size() == b.size());
   REQUIRE(a.size() > 5);
-  const std::string critical_points = testing::read(dir.path / "serial" / "summary.txt");
   for (std::size_t k = 0; k < a.size(); ++k) {
     INFO("step " << a[k].step << ", lambda " << a[k].lambda);
     const bool critical = a[k].event == continuation::Event::limit || a[k].event == continuation::Event::bifurcation;
-    const bool first_switched = k > 0 && a[k - 1].event == continuation::Event::bifurcation &&
-                                critical_points.find("switched") != std::string::npos;
-    const double bound = first_switched ? 1e-7 : 1e-9;
+    const double bound = 1e-9;
     CHECK(relative(a[k].lambda, b[k].lambda) <= (critical ? 1e-8 : bound));
     CHECK(relative(a[k].energy, b[k].energy) <= bound);
     const double scale = std::max(std::abs(a[k].energy), std::abs(b[k].energy));
@@ -271,7 +266,8 @@ step = 0.1
 
 TEST_CASE("Mumps on 2 ranks: the Euler column under Riks is the serial path, its bifurcation too", "[.mpi]") {
   // a = c = 1e5 against b = 1: the bifurcation is located on the strain-form Rayleigh quotient, which
-  // two factorisations give alike (4.4e-14 apart; on their own inertia and v^T (K v), 2.9e-7).
+  // two factorisations give alike (3.3e-15 apart; on their own inertia and v^T (K v), 2.9e-7), and
+  // the mode that steers the switch refined against the strain-form residual (1.8e-13 after it).
   same_path_on_two_ranks(testing::read(fs::path(LAGRAIN_SOURCE_DIR) / "gallery" / "euler-column.toml"));
 }
 

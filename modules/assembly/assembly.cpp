@@ -203,4 +203,21 @@ double Assembler::curvature(const std::vector<double>& u, const std::vector<doub
   return sum + contact_curvature(u, all);
 }
 
+void Assembler::apply(const std::vector<double>& u, const std::vector<double>& v, std::vector<double>& out) const {
+  const Model& m = model_;
+  std::vector<double> all(m.dofs(), 0.0), sum(m.dofs(), 0.0);
+  for (int f = 0; f < m.free(); ++f) all[m.free_dofs[f]] = v[f];
+  energies::Vec6 h;
+  for (std::size_t p = 0; p < m.pairs.size(); ++p) {
+    const int di = 3 * m.pairs[p].i, dj = 3 * m.pairs[p].j;
+    const int dof[6] = {di, di + 1, di + 2, dj, dj + 1, dj + 2};
+    const energies::Vec6 w = {all[di], all[di + 1], all[di + 2], all[dj], all[dj + 1], all[dj + 2]};
+    energies::apply(m.geometry[p], m.constants[p], pair_state(m, p, u), w, h);
+    for (int a = 0; a < 6; ++a) sum[dof[a]] += h[a];
+  }
+  add_contact_apply(u, all, sum);
+  out.resize(m.free());
+  for (int f = 0; f < m.free(); ++f) out[f] = sum[m.free_dofs[f]];
+}
+
 }  // namespace lagrain::assembly

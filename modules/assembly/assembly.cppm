@@ -115,6 +115,8 @@ class Assembler {
   // the Rayleigh quotient of a near-null mode to round-off of its own size, where v^T (K_ff v) has
   // round-off of a |v|^2. Contacts are the candidates of the last evaluate.
   double curvature(const std::vector<double>& u, const std::vector<double>& v) const;
+  // K_ff v at u in the same strain form (energies::apply), on the free unknowns.
+  void apply(const std::vector<double>& u, const std::vector<double>& v, std::vector<double>& out) const;
   const Model& model() const { return model_; }
   int colours() const { return static_cast<int>(colour_start_.size()) - 1; }
   // Per-pair energies of the last evaluation (for colouring and output).
@@ -152,6 +154,7 @@ class Assembler {
   bool within_skin(const std::vector<double>& u) const;
   void add_contacts(const std::vector<double>& u, bool want_matrix, Evaluation& out);
   double contact_curvature(const std::vector<double>& u, const std::vector<double>& v) const;  // v on all unknowns
+  void add_contact_apply(const std::vector<double>& u, const std::vector<double>& v, std::vector<double>& sum) const;
 };
 
 // The kinematics of pair p at the unknowns u: the centre difference as (G_j - G_i) + (u_j - u_i),

@@ -237,4 +237,16 @@ double Assembler::contact_curvature(const std::vector<double>& u, const std::vec
   return sum;
 }
 
+void Assembler::add_contact_apply(const std::vector<double>& u, const std::vector<double>& v, std::vector<double>& sum) const {
+  const Model& m = model_;
+  energies::Vec4 h;
+  for (const auto& c : candidates_) {
+    const int i = c[0], j = c[1];
+    const auto d = difference(m, i, j, u);
+    energies::contact_apply(m.grains[i].radius, m.grains[j].radius, m.contact_stiffness, d[0], d[1],
+                            {v[3 * i], v[3 * i + 1], v[3 * j], v[3 * j + 1]}, h);
+    sum[3 * i] += h[0], sum[3 * i + 1] += h[1], sum[3 * j] += h[2], sum[3 * j + 1] += h[3];
+  }
+}
+
 }  // namespace lagrain::assembly

@@ -136,7 +136,40 @@ double Tracer::nearest_eigenvalue(const Point& x, std::vector<double>& mode) {
   // The Rayleigh quotient of the converged vector, in strain form: a near-null mode of a stiff
   // pair law (a, c >> b) has v^T (K v) wrong by eps a, which moved the Euler column's located
   // bifurcation by 2e-7 between two factorisations; this is exact to eps of mu's own terms.
-  return asm_->curvature(x.u, mode);
+  double mu = asm_->curvature(x.u, mode);
+  // The vector is the factor's, an eigenvector of K + E (|E| ~ eps |K|): off by |E| / gap, 1.5e-8 on
+  // the Euler column, which moved its first switched state by 5e-8 between two factorisations.
+  // Refined against the strain-form residual r = K v - mu v: v -= P F^-1 P r (P: orthogonal to v,
+  // F the factor, good to |E| / gap on that complement); kept only while |r| falls.
+  std::vector<double> Kv, r(nf), d;
+  const auto residual = [&] {
+    asm_->apply(x.u, mode, Kv);
+    for (int f = 0; f < nf; ++f) r[f] = Kv[f] - mu * mode[f];
+    const double c = linalg::dot(r, mode);
+    for (int f = 0; f < nf; ++f) r[f] -= c * mode[f];
+    return linalg::norm(r);
+  };
+  double size = residual();
+  for (int it = 0; it < mode_refinements && size > 0; ++it) {
+    if (solver_->solve(r, d) != linalg::SolveStatus::ok) break;
+    const double c = linalg::dot(d, mode);
+    std::vector<double> next(mode);
+    for (int f = 0; f < nf; ++f) next[f] -= d[f] - c * mode[f];
+    const double nn = linalg::norm(next);
+    if (!(nn > 0)) break;
+    for (double& v : next) v /= nn;
+    std::swap(next, mode);
+    const double before = mu;
+    mu = asm_->curvature(x.u, mode);
+    const double now = residual();
+    if (!(now < size)) {  // no better: the last vector
+      std::swap(next, mode);
+      mu = before;
+      break;
+    }
+    size = now;
+  }
+  return mu;
 }
 
 double Tracer::largest_entry() const {

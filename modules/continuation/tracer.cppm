@@ -53,6 +53,8 @@ inline constexpr double min_growth = 0.5, max_growth = 2.0;
 // Inverse iteration: at most this many solves, until the eigenvalue moves by less than the tolerance.
 inline constexpr int eigen_iterations = 60;
 inline constexpr double eigen_tolerance = 1e-10;
+// Refinements at most of the inverse iteration's vector against the strain-form residual.
+inline constexpr int mode_refinements = 3;
 // The share of a generic vector mixed into a warm start (it must not lack the sought mode).
 inline constexpr double warm_mix = 1e-3;
 // Bordered tangent: refinement sweeps against the true K_ff (they also mend a near-singular factor).

@@ -63,4 +63,17 @@ inline double contact_curvature(double ri, double rj, double k, double dx, doubl
   return k * along * along - k * beyond / L * across * across;
 }
 
+// The contact Hessian times v in the same strain form: k (n . w) n - (k p / |d|) (n x w) n_perp on d,
+// with w = v_j - v_i, as (-, -, +, +) on (x_i, y_i, x_j, y_j).
+inline void contact_apply(double ri, double rj, double k, double dx, double dy, const Vec4& v, Vec4& out) {
+  out.fill(0.0);
+  const double L = std::hypot(dx, dy);
+  const double beyond = ri + rj - L - contact_round_off * (ri + rj);
+  if (!(beyond > 0) || !(L > 0)) return;
+  const double nx = dx / L, ny = dy / L, wx = v[2] - v[0], wy = v[3] - v[1];
+  const double along = k * (nx * wx + ny * wy), across = -k * beyond / L * (nx * wy - ny * wx);
+  const double hx = along * nx - across * ny, hy = along * ny + across * nx;
+  out = {-hx, -hy, hx, hy};
+}
+
 }  // namespace lagrain::energies

@@ -162,4 +162,28 @@ double curvature(const PairGeometry& g, const PairConstants& k, const PairState&
   return k.a * along(dl) + k.b * turn * turn + k.c * along(dg);
 }
 
+void apply(const PairGeometry& g, const PairConstants& k, const PairState& st, const Vec6& v, Vec6& out) {
+  Jet dl, dg;
+  strain_jets(g, st, true, dl, dg);
+  const std::array<double, 4> q = {v[3] - v[0], v[4] - v[1], v[2], v[5]};  // q = B v
+  std::array<double, 4> h{};  // h4 q as sum k_m [(grad e_m . q) grad e_m + e_m hess(e_m) q]
+  const auto add = [&](double km, const Jet& e) {
+    double slope = 0;
+    for (int p = 0; p < 4; ++p) slope += e.grad[p] * q[p];
+    for (int p = 0; p < 4; ++p) {
+      double bend = 0;
+      for (int r = 0; r < 4; ++r) bend += e.hess[p * 4 + r] * q[r];
+      h[p] += km * (slope * e.grad[p] + e.value * bend);
+    }
+  };
+  add(k.a, dl);
+  add(k.c, dg);
+  const double turn = k.b * (q[3] - q[2]);
+  h[2] -= turn;
+  h[3] += turn;
+  constexpr int qi[6] = {0, 1, 2, 0, 1, 3};  // B^T h, as evaluate maps the gradient
+  constexpr double sg[6] = {-1, -1, 1, 1, 1, 1};
+  for (int p = 0; p < 6; ++p) out[p] = sg[p] * h[qi[p]];
+}
+
 }  // namespace lagrain::energies

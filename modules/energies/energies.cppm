@@ -47,5 +47,8 @@ PairEnergy evaluate(const PairGeometry& g, const PairConstants& k, const PairSta
 // e_m v^T hess(e_m) v]. Unlike v^T (H v) it forms no terms of size a |v|^2 that cancel: along a nearly
 // inextensible mode (a, c >> b) it is exact to round-off of its own size, not of a's.
 double curvature(const PairGeometry& g, const PairConstants& k, const PairState& s, const Vec6& v);
+// H v in the same strain form: its round-off lies along the stiff strains' gradients, which K_ff^-1
+// maps to almost nothing, where the round-off of the matrix product reaches the soft modes.
+void apply(const PairGeometry& g, const PairConstants& k, const PairState& s, const Vec6& v, Vec6& out);
 
 }  // namespace lagrain::energies
