@@ -49,6 +49,7 @@ Assembler::Assembler(const Model& model, AssemblerOptions options) : model_(mode
   if (model.contact)
     for (const auto& c : contact_candidates(model, std::vector<double>(3 * n, 0.0), pattern_reach))
       held_.push_back(c);
+  for (const auto& g : model.grains) skin_ = std::min(skin_, candidate_reach * g.radius);
   build_pattern();
   pair_energy_.resize(np);
   force_.resize(3 * n);
@@ -190,29 +191,44 @@ void Assembler::evaluate(const std::vector<double>& u, double lambda, bool want_
   out.reference_norm = std::max({std::sqrt(ss), std::abs(lambda) * std::sqrt(ff), m.force_scale});
 }
 
-double Assembler::curvature(const std::vector<double>& u, const std::vector<double>& v) const {
-  const Model& m = model_;
+namespace {
+
+// v on the free unknowns spread onto all (0 on the prescribed ones).
+std::vector<double> on_all(const Model& m, const std::vector<double>& v) {
   std::vector<double> all(m.dofs(), 0.0);
   for (int f = 0; f < m.free(); ++f) all[m.free_dofs[f]] = v[f];
+  return all;
+}
+
+// The six unknowns of pair p: (x, y, rotation) of grain i, then of grain j.
+std::array<int, 6> pair_dofs(const Model& m, std::size_t p) {
+  const int di = 3 * m.pairs[p].i, dj = 3 * m.pairs[p].j;
+  return {di, di + 1, di + 2, dj, dj + 1, dj + 2};
+}
+
+energies::Vec6 at(const std::vector<double>& all, const std::array<int, 6>& dof) {
+  return {all[dof[0]], all[dof[1]], all[dof[2]], all[dof[3]], all[dof[4]], all[dof[5]]};
+}
+
+}  // namespace
+
+double Assembler::curvature(const std::vector<double>& u, const std::vector<double>& v) const {
+  const Model& m = model_;
+  const std::vector<double> all = on_all(m, v);
   double sum = 0;
-  for (std::size_t p = 0; p < m.pairs.size(); ++p) {
-    const int di = 3 * m.pairs[p].i, dj = 3 * m.pairs[p].j;
-    const energies::Vec6 w = {all[di], all[di + 1], all[di + 2], all[dj], all[dj + 1], all[dj + 2]};
-    sum += energies::curvature(m.geometry[p], m.constants[p], pair_state(m, p, u), w);
-  }
+  for (std::size_t p = 0; p < m.pairs.size(); ++p)
+    sum += energies::curvature(m.geometry[p], m.constants[p], pair_state(m, p, u), at(all, pair_dofs(m, p)));
   return sum + contact_curvature(u, all);
 }
 
 void Assembler::apply(const std::vector<double>& u, const std::vector<double>& v, std::vector<double>& out) const {
   const Model& m = model_;
-  std::vector<double> all(m.dofs(), 0.0), sum(m.dofs(), 0.0);
-  for (int f = 0; f < m.free(); ++f) all[m.free_dofs[f]] = v[f];
+  const std::vector<double> all = on_all(m, v);
+  std::vector<double> sum(m.dofs(), 0.0);
   energies::Vec6 h;
   for (std::size_t p = 0; p < m.pairs.size(); ++p) {
-    const int di = 3 * m.pairs[p].i, dj = 3 * m.pairs[p].j;
-    const int dof[6] = {di, di + 1, di + 2, dj, dj + 1, dj + 2};
-    const energies::Vec6 w = {all[di], all[di + 1], all[di + 2], all[dj], all[dj + 1], all[dj + 2]};
-    energies::apply(m.geometry[p], m.constants[p], pair_state(m, p, u), w, h);
+    const auto dof = pair_dofs(m, p);
+    energies::apply(m.geometry[p], m.constants[p], pair_state(m, p, u), at(all, dof), h);
     for (int a = 0; a < 6; ++a) sum[dof[a]] += h[a];
   }
   add_contact_apply(u, all, sum);

@@ -150,7 +150,7 @@ class Assembler {
   // times the smallest radius) a grain may move from there before the candidates must be found again.
   std::vector<double> detected_at_;
   std::vector<char> detected_intact_;
-  double skin_ = 0;
+  double skin_ = INFINITY;
   bool within_skin(const std::vector<double>& u) const;
   void add_contacts(const std::vector<double>& u, bool want_matrix, Evaluation& out);
   double contact_curvature(const std::vector<double>& u, const std::vector<double>& v) const;  // v on all unknowns

@@ -172,10 +172,6 @@ bool Assembler::detect(const std::vector<double>& u) {
     candidates_.clear();
     return false;
   }
-  if (skin_ == 0) {
-    skin_ = INFINITY;
-    for (const auto& g : model_.grains) skin_ = std::min(skin_, candidate_reach * g.radius);
-  }
   detected_at_ = u;
   detected_intact_ = model_.intact;
   const auto outside = [&](const std::array<int, 3>& c) {

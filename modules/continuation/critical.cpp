@@ -100,8 +100,8 @@ Solved Tracer::locate_bifurcation(const Solved& s0, const Tangent& t0, double ds
     const auto same_mode = [&](const Solved& e) {
       return e.mode.size() == sc.mode.size() && std::abs(linalg::dot(e.mode, sc.mode)) >= same_mode_overlap;
     };
-    if ((sc.negative == before || sc.negative == after) && std::abs(sc.mu) <= inertia_round_off * largest_entry() &&
-        upward * sa.mu > 0 && upward * sb.mu < 0 && same_mode(sa) && same_mode(sb))
+    if ((sc.negative == before || sc.negative == after) && upward * sa.mu > 0 && upward * sb.mu < 0 &&
+        same_mode(sa) && same_mode(sb) && std::abs(sc.mu) <= inertia_round_off * largest_entry())
       sc.negative = upward * sc.mu > 0 ? before : after;
     if (sc.negative == before) {
       sa = std::move(sc);

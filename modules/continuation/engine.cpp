@@ -153,18 +153,18 @@ double Tracer::nearest_eigenvalue(const Point& x, std::vector<double>& mode) {
   for (int it = 0; it < mode_refinements && size > 0; ++it) {
     if (solver_->solve(r, d) != linalg::SolveStatus::ok) break;
     const double c = linalg::dot(d, mode);
-    std::vector<double> next(mode);
-    for (int f = 0; f < nf; ++f) next[f] -= d[f] - c * mode[f];
-    const double nn = linalg::norm(next);
-    if (!(nn > 0)) break;
-    for (double& v : next) v /= nn;
-    std::swap(next, mode);
-    const double before = mu;
-    mu = asm_->curvature(x.u, mode);
-    const double now = residual();
-    if (!(now < size)) {  // no better: the last vector
-      std::swap(next, mode);
-      mu = before;
+    const std::vector<double> previous = mode;
+    const double previous_mu = mu;
+    for (int f = 0; f < nf; ++f) mode[f] -= d[f] - c * previous[f];
+    const double nn = linalg::norm(mode);
+    if (nn > 0) {
+      for (double& v : mode) v /= nn;
+      mu = asm_->curvature(x.u, mode);
+    }
+    const double now = nn > 0 ? residual() : NAN;
+    if (!(now < size)) {  // no better (or nothing left): the last vector
+      mode = previous;
+      mu = previous_mu;
       break;
     }
     size = now;
