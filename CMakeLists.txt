@@ -129,6 +129,7 @@ file(GLOB LAGRAIN_TESTS CONFIGURE_DEPENDS tests/test_*.cpp)
 add_executable(lagrain_tests tests/main.cpp ${LAGRAIN_TESTS})
 target_sources(lagrain_tests PRIVATE FILE_SET CXX_MODULES BASE_DIRS tests FILES tests/support.cppm)
 target_link_libraries(lagrain_tests PRIVATE lagrain_core Catch2::Catch2)
+target_include_directories(lagrain_tests PRIVATE ${CHOLMOD_INCLUDE_DIR})  # test_pages: SuiteSparse_config
 target_compile_definitions(lagrain_tests PRIVATE LAGRAIN_SOURCE_DIR="${CMAKE_SOURCE_DIR}"
   LAGRAIN_BINARY="$<TARGET_FILE:lagrain>")
 add_dependencies(lagrain_tests lagrain)

@@ -163,7 +163,8 @@ int run_here(const std::string& scene_file, const std::string& out_dir, const Ru
     }
     if (!quiet) std::printf("%s\n", summary.brief().c_str());
     std::fflush(stdout);
-    draw_run(out_dir, sc, model, snapshots, frames, tty);
+    draw_run(out_dir, sc, model, snapshots, frames, tty);  // while the writer's last files go out
+    writer.close();
     if (frames && !quiet) std::printf("frames: %zu PNG files in %s\n", snapshots.size(), (fs::path(out_dir) / "frames").c_str());
     if (!summary.ok()) {
       error_line(summary.message);

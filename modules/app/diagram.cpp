@@ -111,6 +111,7 @@ Traced trace_branch(const fs::path& dir, const scene::Scene& sc, const scene::Pa
   if (tty) std::fprintf(stderr, "\n");
   writer.finish(t.summary);
   draw_run(dir, sc, model, t.steps, frames, false);
+  writer.close();
   if (!rejoined) t.end = continuation::termination_name(t.summary.termination);
   return t;
 }

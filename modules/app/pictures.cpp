@@ -6,6 +6,7 @@ module;
 #include <cmath>
 #include <cstdio>
 #include <filesystem>
+#include <future>
 #include <limits>
 #include <string>
 #include <vector>
@@ -16,6 +17,7 @@ import lagrain.assembly;
 import lagrain.continuation;
 import lagrain.output;
 import lagrain.render;
+import lagrain.linalg;
 
 namespace fs = std::filesystem;
 
@@ -119,8 +121,13 @@ render::Chart energy_chart(const std::vector<Snapshot>& steps) {
 void draw_run(const fs::path& dir, const scene::Scene& sc, const assembly::Model& m, const std::vector<Snapshot>& steps,
               bool frames, bool progress) {
   sc.render.validate();  // a scene built in code has not been through the reader
+  // The two charts at once (when the run may use two threads): each is milliseconds of drawing and
+  // encoding, the last thing a short run does.
+  auto energy = std::async(linalg::threads().used > 1 ? std::launch::async : std::launch::deferred, [&] {
+    render::write_chart(dir / "energy", energy_chart(steps), sc.render.width, sc.render.height);
+  });
   render::write_chart(dir / "path", path_chart(sc, m, steps), sc.render.width, sc.render.height);
-  render::write_chart(dir / "energy", energy_chart(steps), sc.render.width, sc.render.height);
+  energy.get();
   if (!frames || steps.empty()) return;
   render::Renderer renderer(sc.render.width, sc.render.height);
 

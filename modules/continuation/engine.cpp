@@ -33,6 +33,7 @@ void Tracer::rebuild() {
   patterns_seen_ = asm_->patterns();
   solver_ = std::make_unique<linalg::SparseSolver>(solver_options(o_));
   factored_ = false;
+  border_factor_ = -1;
   weight_ = free_weights(m_);
   mode_.clear();
 }
@@ -42,6 +43,7 @@ bool Tracer::evaluate(Point& x) {
   const auto t = Clock::now();
   assembly::apply_prescribed(m_, x.lambda, x.u);
   asm_->evaluate(x.u, x.lambda, true, ev_);
+  ++evaluations_;
   summary_.assemble_seconds += std::chrono::duration<double>(Clock::now() - t).count();
   return std::isfinite(ev_.residual_norm) && std::isfinite(ev_.energy());
 }
@@ -59,6 +61,8 @@ linalg::FactorStatus Tracer::factorize(const linalg::SymmetricMatrix& K, Refacto
   }
   ++reasons_[static_cast<int>(why)];
   const auto s = solver_->factorize(K);
+  ++factor_count_;
+  factor_rl_ = ev_.dr_dlambda, factor_evaluation_ = evaluations_;  // for border()
   negative_ = solver_->negative_eigenvalues();
   factored_ = s != linalg::FactorStatus::singular;
   factor_contacts_ = ev_.contacts, factor_version_ = model_version_;
@@ -82,6 +86,19 @@ std::vector<double> Tracer::velocity() {
   return v;
 }
 
+// The border of the Krylov corrector's preconditioner: -P^-1 dr/dlambda, both of the state the
+// factor P was made at (the tangent's solve there leaves it: no solve of its own in the steady
+// state). A function of that state alone, so a resumed run's corrector is the uninterrupted one's.
+const std::vector<double>& Tracer::border() {
+  if (border_factor_ != factor_count_) {
+    rhs_.resize(factor_rl_.size());
+    for (std::size_t f = 0; f < rhs_.size(); ++f) rhs_[f] = -factor_rl_[f];
+    solver_->solve(rhs_, border_);
+    border_factor_ = factor_count_;
+  }
+  return border_;
+}
+
 Tangent Tracer::normalised(Tangent t) const {
   const double n = std::sqrt(mdot(t, t) / s0_);
   for (double& c : t.u) c /= n;
@@ -92,7 +109,7 @@ Tangent Tracer::normalised(Tangent t) const {
 // The arc-length norm ds^2 = (du.W du + psi^2 dlambda^2) / S0, scaled so that s = lambda along the
 // initial tangent; psi^2 = |ubar|_W^2 (the prescribed motion), or |du/dlambda|_W^2 under pure loads.
 void Tracer::setup_norm() {
-  const auto v = velocity();
+  const auto v = border();
   psi2_ = 0;
   for (std::size_t p = 0; p < m_.prescribed_dofs.size(); ++p) {
     const double w = m_.prescribed_dofs[p] % 3 == 2 ? m_.length_scale * m_.length_scale : 1.0;

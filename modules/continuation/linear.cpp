@@ -63,12 +63,13 @@ bool Tracer::krylov_update(const Tangent* plane, double rel, double& dl) {
     ko.tolerance = std::min(o_.krylov_tolerance, rel);
     ko.max_iterations = o_.krylov_max_iterations;
     const int n = plane ? nf + 1 : nf;
-    std::vector<double> b(n, 0.0), x, v0, a;
+    std::vector<double> b(n, 0.0), x, a;
+    const std::vector<double>* v0 = nullptr;
     for (int f = 0; f < nf; ++f) b[f] = -ev_.residual[f];
     double den = 1;
-    if (plane) {  // v0 = -P^-1 dr/dlambda once per iteration, for the bordered block elimination
-      v0 = velocity();
-      den = wdot(plane->u, v0) + psi2_ * plane->lambda;
+    if (plane) {  // v0 = -P^-1 dr/dlambda once per factorisation, for the bordered block elimination
+      v0 = &border();
+      den = wdot(plane->u, *v0) + psi2_ * plane->lambda;
     }
     const double d = plane ? psi2_ * plane->lambda : 0;
     // y = [K, dr/dlambda; (W t_u)^T, psi^2 t_lambda] x (Riks), or K x.
@@ -90,7 +91,7 @@ bool Tracer::krylov_update(const Tangent* plane, double rel, double& dl) {
       solver_->solve(y, a);
       const double zl = (in[nf] - wdot(plane->u, a)) / den;
       out.resize(n);
-      for (int f = 0; f < nf; ++f) out[f] = a[f] + zl * v0[f];
+      for (int f = 0; f < nf; ++f) out[f] = a[f] + zl * (*v0)[f];
       out[nf] = zl;
     };
     linalg::KrylovResult res;

@@ -57,7 +57,10 @@ bool Tracer::advance(const Solved& s0, const Tangent& t0, double sigma, bool lan
   const Point& x0 = s0.x;
   out = Solved{};
   Point x = x0;
-  if (riks_) {
+  if (riks_ && land && land_at_end(s0, t0, sigma, out)) {
+    x = out.x;
+  } else if (riks_) {
+    out = Solved{};
     for (int f = 0; f < m_.free(); ++f) x.u[m_.free_dofs[f]] += sigma * t0.u[f];
     x.lambda += sigma * t0.lambda;
     const Point predicted = x;
@@ -95,6 +98,24 @@ bool Tracer::advance(const Solved& s0, const Tangent& t0, double sigma, bool lan
   out.singular = factorize(Refactor::equilibrium) == linalg::FactorStatus::singular;
   out.negative = negative_;
   oriented_tangent(out, t0);
+  return true;
+}
+
+// A Riks step whose predictor passes lambda_end, first as Newton at lambda_end itself from the
+// predictor cut there (no longer than the arc asked): Riks there converges to another lambda and
+// lands with a Newton solve more. It stands only on the same branch (the energy's trapezoid, as
+// load control's steps); else the step goes by Riks. Leaves out.x, out.landed and the counts.
+bool Tracer::land_at_end(const Solved& s0, const Tangent& t0, double sigma, Solved& out) {
+  const double dl = o_.lambda_end - s0.x.lambda;
+  if (!(t0.lambda * dl > 0) || !crossed_end(s0.x.lambda + sigma * t0.lambda)) return false;
+  Point x = s0.x;
+  for (int f = 0; f < m_.free(); ++f) x.u[m_.free_dofs[f]] += dl / t0.lambda * t0.u[f];
+  x.lambda = o_.lambda_end;
+  if (!correct(x, nullptr, out.iterations, out.history)) return false;
+  out.x = std::move(x);
+  keep(out);
+  if (!same_branch(s0, out)) return false;
+  out.landed = true;
   return true;
 }
 

@@ -30,12 +30,14 @@ bool Tracer::bordered_solve(linalg::SparseSolver& solver, const std::vector<doub
   std::vector<double> v, y, rhs(nf), Kz(nf);
   for (int f = 0; f < nf; ++f) rhs[f] = -rl[f];
   solver.solve(rhs, v);  // v = -K^-1 dr/dlambda: the tangent's direction off folds
+  const bool exact = &solver == solver_.get();
+  if (exact && evaluations_ == factor_evaluation_)  // at the factor's own state: the next corrector's border
+    border_ = v, border_factor_ = factor_count_;
   const double den = wdot(c, v) + d;
   if (!std::isfinite(den) || den == 0) return false;
   z = v;  // block elimination: z = v / den, zl = 1 / den
   for (double& x : z) x /= den;
   zl = 1 / den;
-  const bool exact = &solver == solver_.get();
   const int sweeps = exact ? tangent_refinements : fallback_refinements;
   bool converged = false;
   for (int sweep = 0;; ++sweep) {

@@ -168,6 +168,7 @@ class Tracer {
   double wdot(const std::vector<double>& a, const std::vector<double>& b) const;
   double mdot(const Tangent& a, const Tangent& b) const;
   std::vector<double> velocity();
+  const std::vector<double>& border();
   Tangent normalised(Tangent t) const;
   void setup_norm();
   static void flip(Tangent& t);
@@ -194,6 +195,7 @@ class Tracer {
   bool correct(Point& x, const Tangent* plane, int& iterations, std::vector<double>& history);
   bool crossed_end(double lambda) const;
   bool advance(const Solved& s0, const Tangent& t0, double sigma, bool land, Solved& out);
+  bool land_at_end(const Solved& s0, const Tangent& t0, double sigma, Solved& out);
   bool jumped(const Point& x0, const Point& predicted, const Point& x) const;
   bool same_branch(const Solved& a, const Solved& b) const;
   double arc(const Solved& a, const Solved& b) const;
@@ -255,6 +257,11 @@ class Tracer {
   bool factored_ = false;
   bool direct_only_ = false;  // set while a critical point is located (critical.cpp)
   int factor_contacts_ = 0, factor_version_ = 0, model_version_ = 0;
+  // border(): -P^-1 dr/dlambda on factorisation number border_factor_ (of factor_count_ so far),
+  // dr/dlambda as it was at the factorisation (evaluation number factor_evaluation_).
+  std::vector<double> border_, factor_rl_;
+  int factor_count_ = 0, border_factor_ = -1;
+  long evaluations_ = 0, factor_evaluation_ = -1;
   Clock::time_point start_;
   Summary summary_;
 };

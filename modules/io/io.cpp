@@ -2,6 +2,13 @@
 module;
 #include <algorithm>
 #include <cerrno>
+#include <condition_variable>
+#include <deque>
+#include <exception>
+#include <functional>
+#include <memory>
+#include <mutex>
+#include <thread>
 #include <cstdint>
 #include <cstdio>
 #include <cstring>
@@ -37,6 +44,80 @@ void write_atomic(const fs::path& file, std::string_view bytes) {
     std::remove(tmp.c_str());
     throw std::runtime_error(fmt::format("cannot rename {} to {}: {}", tmp.string(), file.string(), ec.message()));
   }
+}
+
+struct Background::Impl {
+  std::mutex mutex;
+  std::condition_variable changed;
+  std::deque<std::function<void()>> jobs;
+  std::exception_ptr error;  // the first job's that threw, until rethrown
+  bool running = false, stop = false;
+  int queued = 8;
+  std::thread worker;
+
+  void work() {
+    std::unique_lock lock(mutex);
+    for (;;) {
+      changed.wait(lock, [&] { return stop || !jobs.empty(); });
+      if (jobs.empty()) return;  // stop, and nothing left
+      std::function<void()> job = std::move(jobs.front());
+      jobs.pop_front();
+      running = true;
+      lock.unlock();
+      std::exception_ptr e;
+      try {
+        job();
+      } catch (...) {
+        e = std::current_exception();
+      }
+      job = nullptr;  // its copies go before the next one is taken
+      lock.lock();
+      if (e && !error) error = e;
+      running = false;
+      changed.notify_all();
+    }
+  }
+  void rethrow(std::unique_lock<std::mutex>& lock) {
+    if (!error) return;
+    std::exception_ptr e = error;
+    error = nullptr;
+    lock.unlock();
+    std::rethrow_exception(e);
+  }
+};
+
+Background::Background(bool threaded, int queued) : impl_(std::make_unique<Impl>()) {
+  impl_->queued = std::max(1, queued);
+  if (threaded) impl_->worker = std::thread([this] { impl_->work(); });
+}
+
+Background::~Background() {
+  if (!impl_->worker.joinable()) return;
+  {
+    std::lock_guard lock(impl_->mutex);
+    impl_->stop = true;
+  }
+  impl_->changed.notify_all();
+  impl_->worker.join();
+}
+
+void Background::submit(std::function<void()> job) {
+  if (!impl_->worker.joinable()) {
+    job();
+    return;
+  }
+  std::unique_lock lock(impl_->mutex);
+  impl_->rethrow(lock);
+  impl_->changed.wait(lock, [&] { return static_cast<int>(impl_->jobs.size()) < impl_->queued; });
+  impl_->jobs.push_back(std::move(job));
+  impl_->changed.notify_all();
+}
+
+void Background::wait() {
+  if (!impl_->worker.joinable()) return;
+  std::unique_lock lock(impl_->mutex);
+  impl_->changed.wait(lock, [&] { return impl_->jobs.empty() && !impl_->running; });
+  impl_->rethrow(lock);
 }
 
 void remove_temporaries(const fs::path& dir) {

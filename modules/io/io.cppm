@@ -5,6 +5,8 @@
 module;
 #include <cstdint>
 #include <filesystem>
+#include <functional>
+#include <memory>
 #include <string>
 #include <string_view>
 #include <vector>
@@ -15,6 +17,25 @@ export namespace lagrain::io {
 // Writes bytes to file atomically (FILE.tmp, then rename); throws std::runtime_error naming the
 // path on any failure, and leaves no temporary behind.
 void write_atomic(const std::filesystem::path& file, std::string_view bytes);
+
+// Jobs run in the order given on one thread of their own (a run's files, formatted and written
+// while the path goes on), or at once in the caller when not `threaded`. A job's exception is kept
+// and rethrown by the next submit() or by wait(), which returns once every job submitted has run;
+// later jobs still run (each file is whole or absent). submit() waits while `queued` jobs are
+// pending, so the jobs' copies of a state never pile up. The destructor waits, saying nothing.
+class Background {
+ public:
+  explicit Background(bool threaded, int queued = 8);
+  ~Background();
+  Background(const Background&) = delete;
+  Background& operator=(const Background&) = delete;
+  void submit(std::function<void()> job);
+  void wait();
+
+ private:
+  struct Impl;
+  std::unique_ptr<Impl> impl_;
+};
 
 // Removes the temporaries (*.tmp) write_atomic leaves when the process is killed between writing and
 // renaming; they are never a file of the run, so a fresh or resumed run sweeps them away first.

@@ -16,6 +16,9 @@ module;
 module lagrain.linalg;
 import :mumps;
 
+// Defined in pages.cpp, a plain translation unit (the global allocation functions live there).
+extern "C" void lagrain_pages_for_cholmod();
+
 namespace lagrain::linalg {
 namespace {
 
@@ -63,6 +66,7 @@ struct SparseSolver::Impl {
 
   explicit Impl(SolverOptions o) : options(o) {
     if (o.backend == Backend::mumps) mumps = std::make_unique<Mumps>(o);  // first: it may throw
+    lagrain_pages_for_cholmod();  // CHOLMOD's large blocks on huge pages (pages.cpp)
     cholmod_start(&common);
     common.print = 0;  // numerics report through FactorStatus, not stdout
     common.quick_return_if_not_posdef = 1;  // an indefinite K goes on to LDL^T at once

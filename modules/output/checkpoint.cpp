@@ -165,7 +165,7 @@ continuation::Checkpoint read_checkpoint(const fs::path& file, const assembly::M
 }
 
 void RunWriter::checkpoint(const continuation::Checkpoint& c) {
-  io::write_atomic(dir_ / "checkpoint.bin", frame_checkpoint(c, model_));
+  background_.submit([this, c] { io::write_atomic(dir_ / "checkpoint.bin", frame_checkpoint(c, model_)); });
 }
 
 }  // namespace lagrain::output

@@ -12,6 +12,7 @@ module;
 #include <fmt/format.h>
 module lagrain.output;
 import lagrain.io;
+import lagrain.linalg;
 
 namespace fs = std::filesystem;
 
@@ -22,7 +23,7 @@ std::string number(double v) { return fmt::format("{:.17g}", v); }
 std::string step_name(int step) { return fmt::format("step-{:05d}", step); }
 
 RunWriter::RunWriter(const fs::path& dir, const assembly::Model& model, const std::string& scene_text)
-    : dir_(dir), model_(model) {
+    : dir_(dir), model_(model), background_(linalg::threads().used > 1) {
   std::error_code ec;
   for (const char* sub : {"model", "states", "frames"}) {
     fs::create_directories(dir / sub, ec);
@@ -37,7 +38,19 @@ RunWriter::RunWriter(const fs::path& dir, const assembly::Model& model, const st
     if (e.path().extension() == ".vtp" || e.path().extension() == ".pvd") fs::remove(e.path(), ec);
   // Nor may a later --resume go on from the earlier run's checkpoint.
   fs::remove(dir / "checkpoint.bin", ec);
+  background_.submit([this, scene_text] { write_model(scene_text); });
+  path_csv_ = "step,lambda,energy,stretch,bend,slide,reaction,iterations,residual,negative_eigenvalues,event,"
+              "load_displacement,contacts,contact\n";
+  broken_csv_ = "pair,step,lambda,criterion\n";
+  background_.submit([this, p = path_csv_, b = broken_csv_] {
+    io::write_atomic(dir_ / "path.csv", p);
+    io::write_atomic(dir_ / "model" / "broken.csv", b);
+  });
+}
 
+void RunWriter::write_model(const std::string& scene_text) const {
+  const assembly::Model& model = model_;
+  const fs::path& dir = dir_;
   std::string g = "grain,x,y,radius\n";
   for (std::size_t k = 0; k < model.grains.size(); ++k)
     g += fmt::format("{},{},{},{}\n", k, number(model.grains[k].x), number(model.grains[k].y),
@@ -66,34 +79,34 @@ RunWriter::RunWriter(const fs::path& dir, const assembly::Model& model, const st
       l += fmt::format("{},{},{}\n", d / 3, assembly::component_name(d % 3), number(model.load[d]));
   io::write_atomic(dir / "model" / "loads.csv", l);
   io::write_atomic(dir / "scene.toml", scene_text);
-
-  path_csv_ = "step,lambda,energy,stretch,bend,slide,reaction,iterations,residual,negative_eigenvalues,event,"
-              "load_displacement,contacts,contact\n";
-  io::write_atomic(dir / "path.csv", path_csv_);
-  broken_csv_ = "pair,step,lambda,criterion\n";
-  io::write_atomic(dir / "model" / "broken.csv", broken_csv_);
 }
 
 void RunWriter::add(const continuation::Step& s) {
-  std::string st = "grain,x,y,rotation\n";
-  st.reserve(st.size() + model_.grains.size() * 64);
-  for (std::size_t k = 0; k < model_.grains.size(); ++k)
-    fmt::format_to(std::back_inserter(st), "{},{:.17g},{:.17g},{:.17g}\n", k, model_.grains[k].x + s.u[3 * k],
-                   model_.grains[k].y + s.u[3 * k + 1], s.u[3 * k + 2]);
-  io::write_atomic(dir_ / "states" / (step_name(s.step) + ".csv"), st);
+  background_.submit([this, step = s.step, u = s.u] {
+    std::string st = "grain,x,y,rotation\n";
+    st.reserve(st.size() + model_.grains.size() * 64);
+    for (std::size_t k = 0; k < model_.grains.size(); ++k)
+      fmt::format_to(std::back_inserter(st), "{},{:.17g},{:.17g},{:.17g}\n", k, model_.grains[k].x + u[3 * k],
+                     model_.grains[k].y + u[3 * k + 1], u[3 * k + 2]);
+    io::write_atomic(dir_ / "states" / (step_name(step) + ".csv"), st);
+  });
   path_csv_ += fmt::format("{},{},{},{},{},{},{},{},{},{},{},{},{},{}\n", s.step, number(s.lambda), number(s.energy()),
                            number(s.stretch), number(s.bend), number(s.slide), number(s.reaction), s.iterations,
                            number(s.residual), s.negative_eigenvalues, continuation::event_name(s.event),
                            number(s.load_displacement), s.contacts, number(s.contact));
-  io::write_atomic(dir_ / "path.csv", path_csv_);
+  background_.submit([this, p = path_csv_] { io::write_atomic(dir_ / "path.csv", p); });
   if (!s.broken.empty()) {
     for (std::size_t k = 0; k < s.broken.size(); ++k)
       broken_csv_ += fmt::format("{},{},{},{}\n", s.broken[k], s.step, number(s.lambda), s.criteria[k]);
-    io::write_atomic(dir_ / "model" / "broken.csv", broken_csv_);
+    background_.submit([this, b = broken_csv_] { io::write_atomic(dir_ / "model" / "broken.csv", b); });
   }
 }
 
-void RunWriter::finish(const continuation::Summary& summary) { io::write_atomic(dir_ / "summary.txt", summary.full()); }
+void RunWriter::finish(const continuation::Summary& summary) {
+  background_.submit([this, text = summary.full()] { io::write_atomic(dir_ / "summary.txt", text); });
+}
+
+void RunWriter::close() { background_.wait(); }
 
 namespace {
 
@@ -114,7 +127,8 @@ std::string rows_before(const std::string& text, int from, int column) {
 
 }  // namespace
 
-RunWriter::RunWriter(const fs::path& dir, const assembly::Model& model, int from) : dir_(dir), model_(model) {
+RunWriter::RunWriter(const fs::path& dir, const assembly::Model& model, int from)
+    : dir_(dir), model_(model), background_(linalg::threads().used > 1) {
   io::remove_temporaries(dir);  // a kill between a write and its rename leaves FILE.tmp
   path_csv_ = rows_before(io::read_all(dir / "path.csv"), from, 0);
   broken_csv_ = rows_before(io::read_all(dir / "model" / "broken.csv"), from, 1);

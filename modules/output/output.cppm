@@ -27,6 +27,9 @@ std::string number(double v);
 // "step-00012" and friends.
 std::string step_name(int step);
 
+// The files are formatted and written in order on a thread of their own while the path goes on
+// (io::Background; in the caller when the run uses one thread): a write that fails throws from a
+// later call, naming the file, and close() returns once every file is written.
 class RunWriter {
  public:
   // Creates dir (and its model/, states/), removes states, frames and the checkpoint of an earlier
@@ -39,14 +42,18 @@ class RunWriter {
   void add(const continuation::Step& step);
   // Writes summary.txt (the full summary).
   void finish(const continuation::Summary& summary);
+  // Waits until every file above is written; throws the first failure.
+  void close();
   // Writes checkpoint.bin (framed: see read_checkpoint), from which `run --resume` goes on.
   void checkpoint(const continuation::Checkpoint& c);
   const std::filesystem::path& dir() const { return dir_; }
 
  private:
   std::filesystem::path dir_;
+  void write_model(const std::string& scene_text) const;  // model/*.csv and scene.toml
   const assembly::Model& model_;
   std::string path_csv_, broken_csv_;
+  io::Background background_;  // last: its jobs (which use the members above) end first
 };
 
 // One row of path.csv, as RunWriter writes it.
