@@ -113,7 +113,10 @@ target_compile_options(lagrain_core PRIVATE ${osmesa_CFLAGS_OTHER})
 if(LAGRAIN_MUMPS)
   # MPI's C interface only (FindMPI's CXX target would link the deprecated C++ bindings too).
   target_include_directories(lagrain_core PRIVATE ${MUMPS_INCLUDE_DIR} ${MPI_CXX_HEADER_DIR} ${MPI_CXX_COMPILER_INCLUDE_DIRS})
-  target_link_libraries(lagrain_core PUBLIC ${MUMPS_LIBRARY} ${MUMPS_COMMON_LIBRARY} ${MPI_mpi_LIBRARY})
+  # Not linked: dlopened at the first MPI start or MUMPS solver (linalg/mpi.cpp), so a run without
+  # them never loads MPI, MUMPS, ScaLAPACK and gfortran (13 of 61 libraries at start-up).
+  target_compile_definitions(lagrain_core PRIVATE LAGRAIN_MPI_LIBRARY="${MPI_mpi_LIBRARY}"
+                             LAGRAIN_MUMPS_LIBRARY="${MUMPS_LIBRARY}")
 endif()
 target_link_libraries(lagrain_core PUBLIC
   Eigen3::Eigen OpenMP::OpenMP_CXX fmt::fmt PNG::PNG tomlplusplus::tomlplusplus PkgConfig::cairo ${CMAKE_DL_LIBS}

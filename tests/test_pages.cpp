@@ -42,7 +42,9 @@ TEST_CASE("CholmodsBigBlocksComeBackZeroedFromCallocAndWholeFromRealloc", "[page
   for (std::size_t i = 0; i < 1000; ++i) wrong += s[i] != static_cast<unsigned char>(i * 7);
   CHECK(wrong == 0);
   SuiteSparse_config.free_func(s);
+#ifndef LAGRAIN_TEST_SYSTEM_ALLOCATOR  // ASan's calloc aborts there instead
   CHECK(SuiteSparse_config.calloc_func(SIZE_MAX / 2, 4) == nullptr);  // count * size overflows: refused
+#endif
 }
 
 TEST_CASE("BigVectorsAreHugePageAlignedAndTheirBlocksReused", "[pages]") {

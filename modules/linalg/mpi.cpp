@@ -2,8 +2,11 @@
 // (a singleton MPI_Init costs start-up time); rank 0 sends the serving ranks commands, which wait
 // for them asleep, so an idle rank does not take a core from rank 0's assembly.
 module;
+#include <dlfcn.h>
+#define OMPI_SKIP_MPICXX 1  // the C interface only
 #include <mpi.h>
 #include <time.h>
+#include <mutex>
 #include <cstdint>
 #include <cstdlib>
 #include <stdexcept>
@@ -14,32 +17,86 @@ import :mumps;
 
 namespace lagrain::linalg {
 
+void* mpi_symbol(const char* name) {
+  static std::once_flag once;
+  static std::string failed;
+  std::call_once(once, [] {
+    // MPI first and global: MUMPS and Open MPI's own components resolve against it.
+    for (const char* library : {LAGRAIN_MPI_LIBRARY, LAGRAIN_MUMPS_LIBRARY})
+      if (!dlopen(library, RTLD_NOW | RTLD_GLOBAL)) {
+        const char* why = dlerror();
+        failed = std::string("cannot load ") + library + ": " + (why ? why : "unknown error");
+        return;
+      }
+  });
+  if (!failed.empty()) throw std::runtime_error(failed);
+  void* p = dlsym(RTLD_DEFAULT, name);
+  if (!p) throw std::runtime_error(std::string("MPI or MUMPS lacks ") + name);
+  return p;
+}
+
 namespace {
 
-MPI_Comm world = MPI_COMM_NULL;  // a duplicate of MPI_COMM_WORLD: commands never meet MUMPS's messages
+// MPI's entry points and predefined handles, from the libraries mpi_symbol loads.
+template <class F>
+F* entry(const char* name) {
+  return reinterpret_cast<F*>(mpi_symbol(name));
+}
+struct Api {
+  decltype(&MPI_Initialized) initialized = entry<int(int*)>("MPI_Initialized");
+  decltype(&MPI_Init_thread) init_thread = entry<int(int*, char***, int, int*)>("MPI_Init_thread");
+  decltype(&MPI_Finalized) finalized = entry<int(int*)>("MPI_Finalized");
+  decltype(&MPI_Finalize) finalize = entry<int()>("MPI_Finalize");
+  decltype(&MPI_Comm_dup) comm_dup = entry<int(MPI_Comm, MPI_Comm*)>("MPI_Comm_dup");
+  decltype(&MPI_Comm_rank) comm_rank = entry<int(MPI_Comm, int*)>("MPI_Comm_rank");
+  decltype(&MPI_Comm_size) comm_size = entry<int(MPI_Comm, int*)>("MPI_Comm_size");
+  decltype(&MPI_Comm_free) comm_free = entry<int(MPI_Comm*)>("MPI_Comm_free");
+  decltype(&MPI_Comm_c2f) comm_c2f = entry<MPI_Fint(MPI_Comm)>("MPI_Comm_c2f");
+  decltype(&MPI_Ibcast) ibcast = entry<int(void*, int, MPI_Datatype, int, MPI_Comm, MPI_Request*)>("MPI_Ibcast");
+  decltype(&MPI_Test) test = entry<int(MPI_Request*, int*, MPI_Status*)>("MPI_Test");
+  decltype(&MPI_Gather) gather =
+      entry<int(const void*, int, MPI_Datatype, void*, int, MPI_Datatype, int, MPI_Comm)>("MPI_Gather");
+  decltype(&MPI_Bcast) bcast = entry<int(void*, int, MPI_Datatype, int, MPI_Comm)>("MPI_Bcast");
+#ifdef OPEN_MPI  // Open MPI's predefined handles are the addresses of its objects
+  MPI_Comm comm_world = static_cast<MPI_Comm>(mpi_symbol("ompi_mpi_comm_world"));
+  MPI_Comm comm_self = static_cast<MPI_Comm>(mpi_symbol("ompi_mpi_comm_self"));
+  MPI_Datatype type_int = static_cast<MPI_Datatype>(mpi_symbol("ompi_mpi_int"));
+  MPI_Datatype type_double = static_cast<MPI_Datatype>(mpi_symbol("ompi_mpi_double"));
+  MPI_Datatype type_ull = static_cast<MPI_Datatype>(mpi_symbol("ompi_mpi_unsigned_long_long"));
+#else  // MPICH's are integer constants
+  MPI_Comm comm_world = MPI_COMM_WORLD, comm_self = MPI_COMM_SELF;
+  MPI_Datatype type_int = MPI_INT, type_double = MPI_DOUBLE, type_ull = MPI_UNSIGNED_LONG_LONG;
+#endif
+};
+const Api& mpi() {
+  static const Api api;
+  return api;
+}
+
+MPI_Comm world{};  // a duplicate of mpi().comm_world: commands never meet MUMPS's messages
 Ranks current;
 bool released = false;
 
 void finish_mpi() {
   int finalized = 0;
-  MPI_Finalized(&finalized);
+  mpi().finalized(&finalized);
   if (finalized) return;
   if (current.rank == 0) release(0);
-  MPI_Comm_free(&world);
-  MPI_Finalize();
+  mpi().comm_free(&world);
+  mpi().finalize();
 }
 
 // Every command is a non-blocking broadcast (a blocking one would not match the servers' MPI_Ibcast).
 void broadcast(Command& c, bool sleep_while_waiting) {
   int words[3] = {static_cast<int>(c.op), c.instance, c.value};
   MPI_Request request;
-  MPI_Ibcast(words, 3, MPI_INT, 0, world, &request);
+  mpi().ibcast(words, 3, mpi().type_int, 0, world, &request);
   int done = 0;
-  MPI_Test(&request, &done, MPI_STATUS_IGNORE);
+  mpi().test(&request, &done, MPI_STATUS_IGNORE);
   const timespec nap{0, 200000};  // 0.2 ms: far below a factorisation, and no spinning core
   while (!done) {
     if (sleep_while_waiting) nanosleep(&nap, nullptr);
-    MPI_Test(&request, &done, MPI_STATUS_IGNORE);
+    mpi().test(&request, &done, MPI_STATUS_IGNORE);
   }
   c = {static_cast<Op>(words[0]), words[1], words[2]};
 }
@@ -50,31 +107,31 @@ bool mumps_built() { return true; }
 
 Ranks start_mpi() {
   int initialized = 0;
-  MPI_Initialized(&initialized);
+  mpi().initialized(&initialized);
   if (initialized) return current;
   int provided = 0;
-  if (MPI_Init_thread(nullptr, nullptr, MPI_THREAD_FUNNELED, &provided) != MPI_SUCCESS)
+  if (mpi().init_thread(nullptr, nullptr, MPI_THREAD_FUNNELED, &provided) != MPI_SUCCESS)
     throw std::runtime_error("MPI_Init failed");
-  MPI_Comm_dup(MPI_COMM_WORLD, &world);
-  MPI_Comm_rank(world, &current.rank);
-  MPI_Comm_size(world, &current.size);
+  mpi().comm_dup(mpi().comm_world, &world);
+  mpi().comm_rank(world, &current.rank);
+  mpi().comm_size(world, &current.size);
   std::atexit(finish_mpi);
   return current;
 }
 
 Ranks ranks() { return current; }
 
-int world_handle() { return static_cast<int>(MPI_Comm_c2f(world)); }
-int self_handle() { return static_cast<int>(MPI_Comm_c2f(MPI_COMM_SELF)); }
+int world_handle() { return static_cast<int>(mpi().comm_c2f(world)); }
+int self_handle() { return static_cast<int>(mpi().comm_c2f(mpi().comm_self)); }
 
 bool same_everywhere(unsigned long long value, int* first_other) {
   if (current.size <= 1) return true;
   std::vector<unsigned long long> all(current.rank == 0 ? current.size : 0);
-  MPI_Gather(&value, 1, MPI_UNSIGNED_LONG_LONG, all.data(), 1, MPI_UNSIGNED_LONG_LONG, 0, world);
+  mpi().gather(&value, 1, mpi().type_ull, all.data(), 1, mpi().type_ull, 0, world);
   int other = 0;
   for (int r = 1; r < static_cast<int>(all.size()) && other == 0; ++r)
     if (all[r] != all[0]) other = r;
-  MPI_Bcast(&other, 1, MPI_INT, 0, world);
+  mpi().bcast(&other, 1, mpi().type_int, 0, world);
   if (first_other) *first_other = other;
   return other == 0;
 }
@@ -110,7 +167,7 @@ std::vector<double> peak_mib(bool reset) {
   double own = own_peak_mib(reset);
   std::vector<double> all(current.rank == 0 ? current.size : 0);
   if (current.size <= 1) return {own};
-  MPI_Gather(&own, 1, MPI_DOUBLE, all.data(), 1, MPI_DOUBLE, 0, world);
+  mpi().gather(&own, 1, mpi().type_double, all.data(), 1, mpi().type_double, 0, world);
   return all;
 }
 

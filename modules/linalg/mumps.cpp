@@ -30,12 +30,17 @@ int& icntl(DMUMPS_STRUC_C& id, int i) { return id.icntl[i - 1]; }
 int infog(const DMUMPS_STRUC_C& id, int i) { return id.infog[i - 1]; }
 
 // The instance on every rank of `comm` (the same call everywhere: MUMPS's initialisation is collective).
+void call(DMUMPS_STRUC_C& id, int job) {
+  id.job = job;
+  static const auto dmumps = reinterpret_cast<decltype(&dmumps_c)>(mpi_symbol("dmumps_c"));  // loaded on first use
+  dmumps(&id);
+}
+
 void initialise(DMUMPS_STRUC_C& id, int comm) {
   id.comm_fortran = comm;
   id.par = 1;  // the host factorises too
   id.sym = 2;  // symmetric, not necessarily positive definite
-  id.job = kJobInit;
-  dmumps_c(&id);
+  call(id, kJobInit);
   if (infog(id, 1) < 0) throw std::runtime_error("MUMPS initialisation failed (INFOG(1) = " + std::to_string(infog(id, 1)) + ")");
   for (int i = 1; i <= 4; ++i) icntl(id, i) = 0;  // no messages: errors come back as statuses
   icntl(id, 5) = 0;    // assembled matrix
@@ -44,10 +49,6 @@ void initialise(DMUMPS_STRUC_C& id, int comm) {
   icntl(id, 24) = 1;   // null pivot detection: INFOG(28)
 }
 
-void call(DMUMPS_STRUC_C& id, int job) {
-  id.job = job;
-  dmumps_c(&id);
-}
 
 std::map<int, std::unique_ptr<DMUMPS_STRUC_C>> served;  // serving ranks: rank 0's instances by number
 int instances = 0;                                       // rank 0: instances numbered so far

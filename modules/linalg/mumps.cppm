@@ -21,6 +21,10 @@ struct Command {
 void send(const Command& c);
 // Serving ranks: the MUMPS side of a command (mumps.cpp).
 void serve_mumps(const Command& c);
+// The address of `name` in MPI's or MUMPS's library (mpi.cpp), loaded at the first call: a run that
+// neither starts MPI nor factorises with MUMPS never loads them (13 libraries fewer at start-up).
+// Throws std::runtime_error naming the library when it cannot be loaded or lacks `name`.
+void* mpi_symbol(const char* name);
 // The Fortran handle of the communicator of every rank, and of this process alone.
 int world_handle();
 int self_handle();

@@ -52,8 +52,10 @@ struct Pages {
 };
 constinit Pages pages{};
 
-// malloc's heap (the blocks below big_block) on huge pages too: it grows in steps of heap_step,
-// is never trimmed nor bypassed by mmap, and each new stretch is advised as it appears.
+// malloc's heap on huge pages too (operator new's blocks below big_block, and the C libraries'
+// below 32 MiB: cairo's and pixman's images, libpng's rows): one arena for every thread (the main
+// one, which is advised), grown in steps of heap_step, never trimmed, and each new stretch advised
+// as it appears.
 constexpr std::size_t heap_step = std::size_t(64) << 20;
 std::uintptr_t advised_end = 0;  // under pages.mutex
 
@@ -67,7 +69,8 @@ void advise_heap() {
 
 struct HeapSetup {
   HeapSetup() {
-    mallopt(M_MMAP_THRESHOLD, static_cast<int>(big_block));
+    mallopt(M_ARENA_MAX, 1);
+    mallopt(M_MMAP_THRESHOLD, 32 << 20);  // glibc's largest
     mallopt(M_TRIM_THRESHOLD, static_cast<int>(std::size_t(1) << 30));
     mallopt(M_TOP_PAD, static_cast<int>(heap_step));
     advised_end = reinterpret_cast<std::uintptr_t>(sbrk(0));
