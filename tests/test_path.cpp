@@ -3,6 +3,7 @@
 #include <algorithm>
 #include <cmath>
 #include <optional>
+#include <string>
 #include <vector>
 import lagrain.scene;
 import lagrain.energies;
@@ -205,4 +206,30 @@ TEST_CASE("AMembraneFarFromTheOriginStillConvergesToTheTolerance") {
   REQUIRE(t.summary.ok());
   REQUIRE(t.summary.cutbacks == 0);
   for (const auto& s : t.steps) REQUIRE(testing::check_state(m, s.u, s.lambda).relative_residual <= o.tolerance);
+}
+
+// The Riks landing (issue 12): a last step whose predictor passes lambda_end first tries Newton at
+// lambda_end itself. Just past the arch's first fold (lambda_c = 0.0323129) there is no
+// equilibrium at lambda_end = 0.0324 near the primary branch: those tries fail to converge, and the
+// steps go by Riks, round the fold and the snap, to lambda_end on the far branch. A landing that
+// took a jump there (or gave up the step) would miss both folds.
+TEST_CASE("ALandingWithNoEquilibriumNearTheFoldGoesRoundItByRiks") {
+  auto sc = scene::load_scene(std::string(LAGRAIN_SOURCE_DIR) + "/gallery/arch-snap.toml");
+  sc.path.lambda_end = 0.0324;
+  const auto m = assembly::build_model(sc);
+  const auto t = testing::trace_all(m, sc.path);
+  INFO(t.summary.full());
+  REQUIRE(t.summary.termination == continuation::Termination::reached_end);
+  REQUIRE(t.steps.back().lambda == 0.0324);
+  std::vector<double> folds;
+  for (const auto& c : t.summary.critical)
+    if (c.type == continuation::Event::limit) folds.push_back(c.lambda);
+  REQUIRE(folds.size() == 2);
+  // Where the gallery's path to lambda_end = 0.3 locates them.
+  CHECK(std::abs(folds[0] - 0.03231288668882952) <= 1e-9);
+  CHECK(std::abs(folds[1] - 0.017146403800664126) <= 1e-9);
+  // On the far (snapped, stable) branch: deflected past the second fold's 1.472.
+  CHECK(t.steps.back().load_displacement > 1.5);
+  CHECK(t.steps.back().negative_eigenvalues == 0);
+  CHECK(t.summary.cutbacks == 0);
 }
