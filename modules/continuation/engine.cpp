@@ -77,10 +77,10 @@ double Tracer::wdot(const std::vector<double>& a, const std::vector<double>& b) 
 
 double Tracer::mdot(const Tangent& a, const Tangent& b) const { return wdot(a.u, b.u) + psi2_ * a.lambda * b.lambda; }
 
-// du_f/dlambda on the current factorisation: K_ff v = -dr/dlambda.
-std::vector<double> Tracer::velocity() {
-  rhs_.resize(ev_.dr_dlambda.size());
-  for (std::size_t f = 0; f < rhs_.size(); ++f) rhs_[f] = -ev_.dr_dlambda[f];
+// du_f/dlambda on the current factorisation: K_ff v = -rl, rl a dr/dlambda.
+std::vector<double> Tracer::velocity(const std::vector<double>& rl) {
+  rhs_.resize(rl.size());
+  for (std::size_t f = 0; f < rhs_.size(); ++f) rhs_[f] = -rl[f];
   std::vector<double> v;
   solver_->solve(rhs_, v);
   return v;
@@ -91,9 +91,7 @@ std::vector<double> Tracer::velocity() {
 // state). A function of that state alone, so a resumed run's corrector is the uninterrupted one's.
 const std::vector<double>& Tracer::border() {
   if (border_factor_ != factor_count_) {
-    rhs_.resize(factor_rl_.size());
-    for (std::size_t f = 0; f < rhs_.size(); ++f) rhs_[f] = -factor_rl_[f];
-    solver_->solve(rhs_, border_);
+    border_ = velocity(factor_rl_);
     border_factor_ = factor_count_;
   }
   return border_;

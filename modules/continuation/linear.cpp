@@ -30,7 +30,7 @@ void Tracer::direct_update(const Tangent* plane, double& dl) {
   solver_->solve(rhs_, du_);
   dl = 0;
   if (plane) {
-    const auto v = velocity();
+    const auto v = velocity(ev_.dr_dlambda);
     dl = -wdot(plane->u, du_) / (wdot(plane->u, v) + psi2_ * plane->lambda);
     for (std::size_t f = 0; f < du_.size(); ++f) du_[f] += dl * v[f];
   }

@@ -167,7 +167,7 @@ class Tracer {
   linalg::FactorStatus factorize(const linalg::SymmetricMatrix& K, Refactor why);
   double wdot(const std::vector<double>& a, const std::vector<double>& b) const;
   double mdot(const Tangent& a, const Tangent& b) const;
-  std::vector<double> velocity();
+  std::vector<double> velocity(const std::vector<double>& rl);
   const std::vector<double>& border();
   Tangent normalised(Tangent t) const;
   void setup_norm();

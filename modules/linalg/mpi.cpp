@@ -43,20 +43,19 @@ F* entry(const char* name) {
   return reinterpret_cast<F*>(mpi_symbol(name));
 }
 struct Api {
-  decltype(&MPI_Initialized) initialized = entry<int(int*)>("MPI_Initialized");
-  decltype(&MPI_Init_thread) init_thread = entry<int(int*, char***, int, int*)>("MPI_Init_thread");
-  decltype(&MPI_Finalized) finalized = entry<int(int*)>("MPI_Finalized");
-  decltype(&MPI_Finalize) finalize = entry<int()>("MPI_Finalize");
-  decltype(&MPI_Comm_dup) comm_dup = entry<int(MPI_Comm, MPI_Comm*)>("MPI_Comm_dup");
-  decltype(&MPI_Comm_rank) comm_rank = entry<int(MPI_Comm, int*)>("MPI_Comm_rank");
-  decltype(&MPI_Comm_size) comm_size = entry<int(MPI_Comm, int*)>("MPI_Comm_size");
-  decltype(&MPI_Comm_free) comm_free = entry<int(MPI_Comm*)>("MPI_Comm_free");
-  decltype(&MPI_Comm_c2f) comm_c2f = entry<MPI_Fint(MPI_Comm)>("MPI_Comm_c2f");
-  decltype(&MPI_Ibcast) ibcast = entry<int(void*, int, MPI_Datatype, int, MPI_Comm, MPI_Request*)>("MPI_Ibcast");
-  decltype(&MPI_Test) test = entry<int(MPI_Request*, int*, MPI_Status*)>("MPI_Test");
-  decltype(&MPI_Gather) gather =
-      entry<int(const void*, int, MPI_Datatype, void*, int, MPI_Datatype, int, MPI_Comm)>("MPI_Gather");
-  decltype(&MPI_Bcast) bcast = entry<int(void*, int, MPI_Datatype, int, MPI_Comm)>("MPI_Bcast");
+  decltype(&MPI_Initialized) initialized = entry<decltype(MPI_Initialized)>("MPI_Initialized");
+  decltype(&MPI_Init_thread) init_thread = entry<decltype(MPI_Init_thread)>("MPI_Init_thread");
+  decltype(&MPI_Finalized) finalized = entry<decltype(MPI_Finalized)>("MPI_Finalized");
+  decltype(&MPI_Finalize) finalize = entry<decltype(MPI_Finalize)>("MPI_Finalize");
+  decltype(&MPI_Comm_dup) comm_dup = entry<decltype(MPI_Comm_dup)>("MPI_Comm_dup");
+  decltype(&MPI_Comm_rank) comm_rank = entry<decltype(MPI_Comm_rank)>("MPI_Comm_rank");
+  decltype(&MPI_Comm_size) comm_size = entry<decltype(MPI_Comm_size)>("MPI_Comm_size");
+  decltype(&MPI_Comm_free) comm_free = entry<decltype(MPI_Comm_free)>("MPI_Comm_free");
+  decltype(&MPI_Comm_c2f) comm_c2f = entry<decltype(MPI_Comm_c2f)>("MPI_Comm_c2f");
+  decltype(&MPI_Ibcast) ibcast = entry<decltype(MPI_Ibcast)>("MPI_Ibcast");
+  decltype(&MPI_Test) test = entry<decltype(MPI_Test)>("MPI_Test");
+  decltype(&MPI_Gather) gather = entry<decltype(MPI_Gather)>("MPI_Gather");
+  decltype(&MPI_Bcast) bcast = entry<decltype(MPI_Bcast)>("MPI_Bcast");
 #ifdef OPEN_MPI  // Open MPI's predefined handles are the addresses of its objects
   MPI_Comm comm_world = static_cast<MPI_Comm>(mpi_symbol("ompi_mpi_comm_world"));
   MPI_Comm comm_self = static_cast<MPI_Comm>(mpi_symbol("ompi_mpi_comm_self"));
