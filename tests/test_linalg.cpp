@@ -139,3 +139,62 @@ TEST_CASE("ASingularMatrixIsReportedAndSolveBeforeFactorizeIsAStatus") {
     CHECK(solver.negative_eigenvalues() == 0);
   }
 }
+
+TEST_CASE("APreconditionerSolveInSinglePrecisionIsCheckedAgainstTheExactOneAndRemadeAfterEachFactorisation") {
+  // A 20 x 20 grid: supernodes of many columns and rows below them, as at 10^4 grains.
+  auto A = grid(20);
+  const auto b1 = rhs(A.size());
+  std::vector<double> b2(A.size());
+  for (std::size_t i = 0; i < b2.size(); ++i) b2[i] = std::cos(0.3 * static_cast<double>(i));
+  linalg::SparseSolver solver({Backend::supernodal});
+  for (int round = 0; round < 2; ++round) {
+    INFO("round " << round);
+    REQUIRE(solver.factorize(sparse(A)) == linalg::FactorStatus::positive_definite);
+    const int solves = solver.stats().solves, singles = solver.stats().single_solves;
+    // The first vector after a factorisation is solved exactly: it is the check's reference.
+    std::vector<double> exact, x;
+    REQUIRE(solver.solve(b1, exact) == linalg::SolveStatus::ok);
+    REQUIRE(solver.precondition(b1, x) == linalg::SolveStatus::ok);
+    CHECK(x == exact);
+    CHECK(solver.stats().single_solves == singles);
+    // Then single precision: the dense solution of this round's matrix to float round-off, not to
+    // double's (so it is the copy; one left from the last round's matrix misses by 10%).
+    REQUIRE(solver.precondition(b2, x) == linalg::SolveStatus::ok);
+    const auto expected = testing::dense_solve(A, b2);
+    double size = 0;
+    for (double v : expected) size = std::max(size, std::abs(v));
+    CHECK(max_diff(x, expected) < 1e-5 * size);
+    CHECK(max_diff(x, expected) > 1e-12 * size);
+    CHECK(solver.stats().single_solves == singles + 1);
+    CHECK(solver.stats().solves == solves + 3);
+    CHECK(solver.stats().single_declined == 0);
+    for (std::size_t i = 0; i < A.size(); ++i) A[i][i] *= 1.03;  // the next round's matrix
+  }
+}
+
+TEST_CASE("AnIllConditionedOrIndefiniteFactorKeepsThePreconditionerInDoublePrecision") {
+  // tridiag(-1, d, -1), n = 200, d = 2 cos(pi / 201) + 1e-9: positive definite with smallest
+  // eigenvalue 1e-9 (condition 4e9), which single precision cannot even represent.
+  const int n = 200;
+  const auto ill = tridiagonal(n, 2 * std::cos(std::numbers::pi / (n + 1)) + 1e-9);
+  const auto b = rhs(n);
+  linalg::SparseSolver solver({Backend::supernodal});
+  // Every preconditioner solve of this factor is solve()'s, bit for bit.
+  const auto exact_each_time = [&] {
+    std::vector<double> exact, x;
+    REQUIRE(solver.solve(b, exact) == linalg::SolveStatus::ok);
+    for (int k = 0; k < 3; ++k) {
+      REQUIRE(solver.precondition(b, x) == linalg::SolveStatus::ok);
+      CHECK(x == exact);
+    }
+  };
+  REQUIRE(solver.factorize(sparse(ill)) == linalg::FactorStatus::positive_definite);
+  exact_each_time();
+  CHECK(solver.stats().single_declined == 1);
+  CHECK(solver.stats().single_solves == 0);
+  // Past a fold K is indefinite: its LDL^T has no single-precision copy.
+  REQUIRE(solver.factorize(sparse(tridiagonal(n, 1.2))) == linalg::FactorStatus::indefinite);
+  exact_each_time();
+  CHECK(solver.stats().single_solves == 0);
+  CHECK(solver.stats().single_declined == 1);
+}

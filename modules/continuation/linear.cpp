@@ -84,11 +84,11 @@ bool Tracer::krylov_update(const Tangent* plane, double rel, double& dl) {
     // The same with the old factor P in place of K, inverted by block elimination.
     const linalg::Operator M = [&](const std::vector<double>& in, std::vector<double>& out) {
       if (!plane) {
-        solver_->solve(in, out);
+        solver_->precondition(in, out);
         return;
       }
       std::vector<double> y(in.begin(), in.begin() + nf);
-      solver_->solve(y, a);
+      solver_->precondition(y, a);
       const double zl = (in[nf] - wdot(plane->u, a)) / den;
       out.resize(n);
       for (int f = 0; f < nf; ++f) out[f] = a[f] + zl * (*v0)[f];

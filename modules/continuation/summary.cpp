@@ -74,6 +74,9 @@ std::string Summary::full() const {
                                       ? fmt::format("krylov: {} GMRES solves, {} iterations ({:.2f} per solve)", krylov_solves,
                                                     krylov_iterations, krylov_solves ? double(krylov_iterations) / krylov_solves : 0.0)
                                       : std::string("direct: a factorisation per iteration"));
+  if (linear_solver == "krylov")
+    row("single-precision solves", fmt::format("{} of {} (GMRES's preconditioner; {} factors failed the check)",
+                                               single_solves, solves, single_declined));
   row("iterations / factorisation", factorizations ? fmt::format("{:.2f}", double(iterations) / factorizations) : "-");
   row("symbolic analyses", fmt::format("{}", analyses));
   row("factorisation used", fmt::format("{} (last); {} LL^T attempts fell back to LDL^T", solver_used, fallbacks));
@@ -147,6 +150,8 @@ void take_solver_stats(Summary& s, const linalg::SolverStats& st) {
   s.ordering = st.ordering;
   s.solver_used = st.used;
   s.fallbacks = st.fallbacks;
+  s.single_solves = st.single_solves;
+  s.single_declined = st.single_declined;
 }
 
 double load_displacement(const assembly::Model& model, const std::vector<double>& u) {

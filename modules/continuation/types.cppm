@@ -123,6 +123,7 @@ struct Summary {
   double assemble_seconds = 0, factorize_seconds = 0, solve_seconds = 0, analyze_seconds = 0,
          total_seconds = 0;
   int factorizations = 0, solves = 0;  // every numeric factorisation, failed LL^T attempts too
+  int single_solves = 0, single_declined = 0;  // of the solves, GMRES's in single precision; factors refused it
   int analyses = 0;           // symbolic analyses: 1 per solver, plus one per growth of the pattern by contact
   double factor_nonzeros = 0;
   std::string ordering;

@@ -62,6 +62,8 @@ struct SolverStats {
   double analyze_seconds = 0, factorize_seconds = 0, solve_seconds = 0;  // failed attempts included
   int analyses = 0, factorizations = 0, solves = 0;  // every numeric factorisation, failed attempts too
   int fallbacks = 0;            // supernodal LL^T attempts that failed (indefinite K) and went on to LDL^T
+  int single_solves = 0;        // of `solves`, by precondition() on the single-precision copy of the factor
+  int single_declined = 0;      // factors whose single-precision copy failed precondition()'s check
   double factor_nonzeros = 0;   // of the last factor
   std::string ordering;         // fill-reducing ordering CHOLMOD chose
   std::string used;             // the last factorisation: "supernodal LL^T", "simplicial LDL^T", "Eigen LDL^T"
@@ -86,6 +88,15 @@ class SparseSolver {
   int negative_eigenvalues() const;
   // Solves A x = b with the last factorisation; x and b may not alias.
   SolveStatus solve(const std::vector<double>& b, std::vector<double>& x);
+  // A x = b for a preconditioner (GMRES's, which keeps the directions it preconditions, so an
+  // approximate inverse may vary): after a supernodal LL^T, by a single-precision copy of the factor,
+  // half of solve()'s memory traffic, once its first use showed |A x_single - b| <= check |b| (x
+  // from solve(), which that first use returns); exactly as solve() otherwise (LDL^T, MUMPS, Eigen,
+  // an A too ill-conditioned for single precision).
+  SolveStatus precondition(const std::vector<double>& b, std::vector<double>& x);
+  // precondition()'s check (2-norms): a thousandth of b, far below what a factor of the last
+  // converged state already misses of the K it preconditions (GMRES takes 4-15 iterations a solve).
+  static constexpr double single_precision_check = 1e-3;
   const SolverStats& stats() const;
 
  private:

@@ -73,9 +73,17 @@ struct HeapSetup {
     mallopt(M_MMAP_THRESHOLD, 32 << 20);  // glibc's largest
     mallopt(M_TRIM_THRESHOLD, static_cast<int>(std::size_t(1) << 30));
     mallopt(M_TOP_PAD, static_cast<int>(heap_step));
-    advised_end = reinterpret_cast<std::uintptr_t>(sbrk(0));
-    std::free(std::malloc(1));  // the first step, advised before anything touches it
+    // The libraries' constructors made the heap already, its top chunk in the stretch below the
+    // first 2-MiB boundary, where THP cannot reach: up to 2 MiB of 4-KiB faults, 440 of a static
+    // 10^4 state's 2 000. A block filling that stretch, kept and never touched past its header,
+    // starts every later allocation at the boundary; the heap's growth from there is advised.
+    // It ends 48 bytes short of the boundary: malloc writes the next chunk's header before the
+    // advice, and one 4-KiB page above the boundary would keep its 2 MiB off huge pages.
+    const std::uintptr_t top = reinterpret_cast<std::uintptr_t>(sbrk(0)) - mallinfo2().keepcost;
+    const std::uintptr_t boundary = (top + 128 + huge_page - 1) & ~(huge_page - 1);
+    [[maybe_unused]] static void* const filler = std::malloc(boundary - top - 64);
     std::lock_guard lock(pages.mutex);
+    advised_end = boundary;
     advise_heap();
   }
 };

@@ -13,6 +13,8 @@ module;
 #include <stdexcept>
 #include <string>
 #include <vector>
+#include <cstdio>
+#include <cstdlib>
 module lagrain.linalg;
 import :mumps;
 
@@ -44,6 +46,85 @@ int count_negative(std::size_t n, const D& d, double zero_pivot, bool& zero) {
   return negative;
 }
 
+// L L^T x = x in place on a supernodal factor's structure with values Lx (CHOLMOD's layout: per
+// supernode a column-major block of its rows, the diagonal block first) and t as workspace. Each
+// off-diagonal block is one pass of contiguous multiply-adds (vectorised) and one scatter or gather.
+void supernodal_solve(const cholmod_factor& L, const float* Lx, float* x, float* t) {
+  const int* super = static_cast<const int*>(L.super);
+  const int* pi = static_cast<const int*>(L.pi);
+  const int* px = static_cast<const int*>(L.px);
+  const int* rows = static_cast<const int*>(L.s);
+  const int ns = static_cast<int>(L.nsuper);
+  for (int k = 0; k < ns; ++k) {
+    const int nc = super[k + 1] - super[k], nr = pi[k + 1] - pi[k], no = nr - nc;
+    const float* A = Lx + px[k];
+    const int* R = rows + pi[k] + nc;
+    float* x1 = x + super[k];
+    for (int j = 0; j < nc; ++j) {
+      const float xj = x1[j] / A[j + j * nr];
+      x1[j] = xj;
+      for (int i = j + 1; i < nc; ++i) x1[i] -= A[i + j * nr] * xj;
+    }
+    for (int i = 0; i < no; ++i) t[i] = 0;
+    for (int j = 0; j < nc; ++j) {
+      const float xj = x1[j], *a = A + j * nr + nc;
+      for (int i = 0; i < no; ++i) t[i] += a[i] * xj;
+    }
+    for (int i = 0; i < no; ++i) x[R[i]] -= t[i];
+  }
+  for (int k = ns - 1; k >= 0; --k) {
+    const int nc = super[k + 1] - super[k], nr = pi[k + 1] - pi[k], no = nr - nc;
+    const float* A = Lx + px[k];
+    const int* R = rows + pi[k] + nc;
+    float* x1 = x + super[k];
+    for (int i = 0; i < no; ++i) t[i] = x[R[i]];
+    for (int j = 0; j < nc; ++j) {
+      const float* a = A + j * nr + nc;
+      float acc = 0;
+#pragma omp simd reduction(+ : acc)
+      for (int i = 0; i < no; ++i) acc += a[i] * t[i];
+      x1[j] -= acc;
+    }
+    for (int j = nc - 1; j >= 0; --j) {
+      const float* a = A + j * nr;
+      float acc = 0;
+#pragma omp simd reduction(+ : acc)
+      for (int i = j + 1; i < nc; ++i) acc += a[i] * x1[i];
+      x1[j] = (x1[j] - acc) / a[j];
+    }
+  }
+}
+
+// z = L L^T v on the same structure, in double precision: the factored matrix (permuted) applied
+// to v without the matrix itself, for precondition()'s check. v is left unchanged; w is workspace.
+void supernodal_product(const cholmod_factor& L, const double* Lx, const double* v, double* w, double* z) {
+  const int* super = static_cast<const int*>(L.super);
+  const int* pi = static_cast<const int*>(L.pi);
+  const int* px = static_cast<const int*>(L.px);
+  const int* rows = static_cast<const int*>(L.s);
+  const int ns = static_cast<int>(L.nsuper);
+  for (int k = 0; k < ns; ++k) {  // w = L^T v
+    const int nc = super[k + 1] - super[k], nr = pi[k + 1] - pi[k];
+    const double* A = Lx + px[k];
+    const int* R = rows + pi[k];
+    for (int j = 0; j < nc; ++j) {
+      double acc = 0;
+      for (int i = j; i < nr; ++i) acc += A[i + j * nr] * v[R[i]];
+      w[super[k] + j] = acc;
+    }
+  }
+  for (std::size_t i = 0; i < L.n; ++i) z[i] = 0;
+  for (int k = 0; k < ns; ++k) {  // z = L w
+    const int nc = super[k + 1] - super[k], nr = pi[k + 1] - pi[k];
+    const double* A = Lx + px[k];
+    const int* R = rows + pi[k];
+    for (int j = 0; j < nc; ++j) {
+      const double wj = w[super[k] + j];
+      for (int i = j; i < nr; ++i) z[R[i]] += A[i + j * nr] * wj;
+    }
+  }
+}
+
 FactorStatus status_of(int negative, bool zero) {
   if (zero) return FactorStatus::singular;
   return negative == 0 ? FactorStatus::positive_definite : FactorStatus::indefinite;
@@ -61,6 +142,10 @@ struct SparseSolver::Impl {
   Eigen::SimplicialLDLT<Eigen::SparseMatrix<double>, Eigen::Upper> eigen;
   bool eigen_analysed = false, eigen_factored = false;
   std::unique_ptr<Mumps> mumps;  // Backend::mumps only
+  // precondition(): the supernodal factor's values in single precision, made and checked at its
+  // first use after each factorisation; workspace for the permuted vector and the updates.
+  enum class Single { untried, accurate, inaccurate } single_state = Single::untried;
+  std::vector<float> single, single_x, single_t;
   int negative = 0;
   SolverStats stats;
 
@@ -144,6 +229,7 @@ struct SparseSolver::Impl {
   }
 
   FactorStatus factorize(const SymmetricMatrix& A) {
+    single_state = Single::untried;
     if (options.backend == Backend::eigen) return factorize_eigen(A);
     if (mumps) return mumps->factorize(A, stats, negative);
     cholmod_sparse s = view(A);
@@ -228,6 +314,61 @@ struct SparseSolver::Impl {
     ++stats.solves;
     return SolveStatus::ok;
   }
+
+  // x = (L L^T)^-1 b through the single-precision copy: P b permuted in, P^T out (CHOLMOD's Perm).
+  void single_solve(const std::vector<double>& b, std::vector<double>& out) {
+    const int* perm = static_cast<const int*>(cholesky->Perm);
+    const std::size_t n = b.size();
+    single_x.resize(n);
+    single_t.resize(n);
+    for (std::size_t i = 0; i < n; ++i) single_x[i] = static_cast<float>(b[perm[i]]);
+    supernodal_solve(*cholesky, single.data(), single_x.data(), single_t.data());
+    out.resize(n);
+    for (std::size_t i = 0; i < n; ++i) out[perm[i]] = single_x[i];
+  }
+
+  SolveStatus precondition(const std::vector<double>& b, std::vector<double>& out) {
+    if (mumps || options.backend == Backend::eigen || !active || active != cholesky || !cholesky->is_super ||
+        single_state == Single::inaccurate)
+      return solve(b, out);
+    if (single_state == Single::untried) {
+      // The first vector is solved exactly, and the copy is kept only if, on it, A x_single = b
+      // holds to within single_precision_check: what GMRES needs (it applies K P^-1, and this
+      // measures P P_single^-1 - I), and what round-off in single precision loses as K's condition
+      // number grows (a flat branch, a fold near). The difference of the two solutions would not
+      // do: near a singular K both are dominated by its soft mode, and agree in it.
+      const SolveStatus st = solve(b, out);
+      if (st != SolveStatus::ok) return st;
+      const auto t0 = std::chrono::steady_clock::now();
+      const double* Lx = static_cast<const double*>(cholesky->x);
+      single.assign(Lx, Lx + static_cast<const int*>(cholesky->px)[cholesky->nsuper]);
+      std::vector<double> check;
+      single_solve(b, check);
+      const int* perm = static_cast<const int*>(cholesky->Perm);
+      const std::size_t n = b.size();
+      std::vector<double> e(n), w(n), z(n);
+      for (std::size_t i = 0; i < n; ++i) e[i] = check[perm[i]] - out[perm[i]];
+      supernodal_product(*cholesky, Lx, e.data(), w.data(), z.data());
+      double miss = 0, size = 0;  // |A (x_single - x)| against |b|
+      for (std::size_t i = 0; i < n; ++i) miss += z[i] * z[i], size += b[i] * b[i];
+      if (std::getenv("LAGRAIN_SINGLE_DEBUG")) std::fprintf(stderr, "SINGLE %.3e\n", std::sqrt(miss / size));
+      single_state = miss <= SparseSolver::single_precision_check * SparseSolver::single_precision_check * size
+                         ? Single::accurate
+                         : Single::inaccurate;
+      if (single_state == Single::inaccurate) {
+        ++stats.single_declined;
+        single = {};
+      }
+      stats.solve_seconds += seconds_since(t0);
+      return SolveStatus::ok;
+    }
+    const auto t0 = std::chrono::steady_clock::now();
+    single_solve(b, out);
+    stats.solve_seconds += seconds_since(t0);
+    ++stats.solves;
+    ++stats.single_solves;
+    return SolveStatus::ok;
+  }
 };
 
 SparseSolver::SparseSolver(SolverOptions options) {
@@ -240,11 +381,15 @@ void SparseSolver::new_pattern() {
   cholmod_free_factor(&impl_->cholesky, &impl_->common);
   cholmod_free_factor(&impl_->ldlt, &impl_->common);
   impl_->active = nullptr;
+  impl_->single_state = Impl::Single::untried;
   impl_->eigen_analysed = impl_->eigen_factored = false;
   if (impl_->mumps) impl_->mumps->new_pattern();
 }
 int SparseSolver::negative_eigenvalues() const { return impl_->negative; }
 SolveStatus SparseSolver::solve(const std::vector<double>& b, std::vector<double>& x) { return impl_->solve(b, x); }
+SolveStatus SparseSolver::precondition(const std::vector<double>& b, std::vector<double>& x) {
+  return impl_->precondition(b, x);
+}
 const SolverStats& SparseSolver::stats() const { return impl_->stats; }
 
 }  // namespace lagrain::linalg
