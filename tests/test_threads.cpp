@@ -4,6 +4,7 @@
 
 #include <dlfcn.h>
 #include <cstdlib>
+#include <filesystem>
 #include <string>
 #include <vector>
 import lagrain.scene;
@@ -100,5 +101,40 @@ TEST_CASE("AssemblyIsBitwiseIndependentOfThreadsAndSchedule") {
       INFO("threads " << threads << ", chunk " << chunk);
       CHECK(assemble(model, {.parallel_min_pairs = 0, .chunk = chunk}, 0.7) == serial);
     }
+  linalg::use_threads(0);
+}
+
+TEST_CASE("AThreadedBlasLeavesNoThreadBehindAFactorisation") {
+  // OpenBLAS's pool spins in sched_yield for 0.1 s after each call; stopped after each
+  // factorisation (linalg::blas_rest), it takes no core from the charts or the writer after it.
+  if (!dlsym(RTLD_DEFAULT, "blas_thread_shutdown_")) {
+    WARN("the BLAS is not OpenBLAS (no thread pool): nothing to check");
+    return;
+  }
+  const auto tasks = [] {
+    int n = 0;
+    for ([[maybe_unused]] const auto& e : std::filesystem::directory_iterator("/proc/self/task")) ++n;
+    return n;
+  };
+  // 10^4 grains: supernodes large enough for OpenBLAS to share their updates between 2 threads.
+  auto sc = testing::lattice(100, 100);
+  sc.constraints.push_back(testing::constrain(scene::SelectKind::bottom, {}, 0.0, 0.0, 0.0));
+  sc.constraints.push_back(testing::constrain(scene::SelectKind::top, {}, 1.0, 0.0, 0.0));
+  const auto model = assembly::build_model(sc);
+  linalg::use_threads(2);
+  const int before = tasks();  // the pool OpenBLAS started as it loaded is stopped by use_threads
+  assembly::Assembler as(model);
+  std::vector<double> u(model.dofs(), 0.0);
+  assembly::apply_prescribed(model, 0.3, u);
+  assembly::Evaluation ev;
+  as.evaluate(u, 0.3, true, ev);
+  linalg::SparseSolver solver({linalg::Backend::supernodal});
+  for (int k = 0; k < 2; ++k) {  // the second starts the pool again (OpenBLAS's count is reset to 2)
+    REQUIRE(solver.factorize(as.matrix()) == linalg::FactorStatus::positive_definite);
+    CHECK(tasks() == before);
+    std::vector<double> x;
+    REQUIRE(solver.solve(ev.residual, x) == linalg::SolveStatus::ok);
+    CHECK(tasks() == before);
+  }
   linalg::use_threads(0);
 }

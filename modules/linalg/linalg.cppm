@@ -124,6 +124,12 @@ Threads threads();
 // supernodal solves, whose BLAS-2 call per supernode is too small to share, so the second thread
 // only spun in sched_yield (10^6 grains: 77 solves took 47.5 s on 2 threads, 41.1 s on one).
 void blas_threads(int n);
+// A threaded OpenBLAS's pool spins in sched_yield for 2^28 cycles (0.1 s) after each call before
+// it sleeps, taking a core from the process's other threads (the charts drawn after the last
+// factorisation took 23-28 ms beside it, 16-18 ms without): this stops its threads, which
+// OpenBLAS starts again at its next threaded call (nothing without one). After each factorisation,
+// the one threaded BLAS work here.
+void blas_rest();
 
 // MPI (mpi.cpp): rank 0 runs the path and drives the factorisation; the other ranks serve it.
 struct Ranks {

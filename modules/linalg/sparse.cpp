@@ -247,8 +247,11 @@ struct SparseSolver::Impl {
         // descheduled thread. Serial inside, the BLAS does the work (README, Threads).
         const int levels = omp_get_max_active_levels();
         omp_set_max_active_levels(0);
+        blas_threads(threads().used);  // the solves left it at one
         cholmod_factorize(&s, cholesky, &common);
         omp_set_max_active_levels(levels);
+        blas_threads(1);  // before blas_rest: OpenBLAS's setter starts a stopped pool at its count
+        blas_rest();
       }
       stats.factorize_seconds += seconds_since(t1);  // counted whether or not it succeeds
       ++stats.factorizations;
@@ -302,10 +305,10 @@ struct SparseSolver::Impl {
       B.x = const_cast<double*>(b.data());
       B.xtype = CHOLMOD_REAL;
       B.dtype = CHOLMOD_DOUBLE;
-      const bool threaded = active->is_super && threads().used > 1;
-      if (threaded) blas_threads(1);  // see blas_threads
+      // One thread (see blas_threads), until the next factorisation: setting it back here would start
+      // OpenBLAS's pool again after each solve, to spin beside the other threads (see blas_rest).
+      if (active->is_super && threads().used > 1) blas_threads(1);
       const bool solved = cholmod_solve2(CHOLMOD_A, active, &B, nullptr, &x, nullptr, &y, &e, &common);
-      if (threaded) blas_threads(threads().used);
       if (!solved || !x || x->nrow != b.size()) return fail(SolveStatus::failed);
       const double* xs = static_cast<const double*>(x->x);
       out.assign(xs, xs + b.size());

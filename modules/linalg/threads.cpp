@@ -73,13 +73,21 @@ Threads use_threads(int given) {
   omp_set_max_active_levels(t.used > 1 ? 1 : 0);  // one thread: CHOLMOD's loops too (their num_threads(4) aside)
   // A threaded OpenBLAS keeps a pool of its own: the same count (absent from the process: nothing).
   blas_threads(t.used);
+  blas_rest();  // the pool OpenBLAS started as it loaded: it starts again at the first factorisation
   current = t;
   return t;
 }
 
 void blas_threads(int n) {
   static const auto set = reinterpret_cast<void (*)(int)>(dlsym(RTLD_DEFAULT, "openblas_set_num_threads"));
-  if (set) set(n);
+  static int count = 0;  // the last set: OpenBLAS's setter starts a stopped pool again (see blas_rest)
+  if (set && n != count) set(n);
+  count = n;
+}
+
+void blas_rest() {
+  static const auto shutdown = reinterpret_cast<int (*)()>(dlsym(RTLD_DEFAULT, "blas_thread_shutdown_"));
+  if (shutdown) shutdown();
 }
 
 Threads threads() { return current.used > 0 ? current : Threads{0, available_cores(), omp_get_max_threads()}; }
