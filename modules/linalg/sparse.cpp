@@ -48,7 +48,8 @@ int count_negative(std::size_t n, const D& d, double zero_pivot, bool& zero) {
 
 // L L^T x = x in place on a supernodal factor's structure with values Lx (CHOLMOD's layout: per
 // supernode a column-major block of its rows, the diagonal block first) and t as workspace. Each
-// off-diagonal block is one pass of contiguous multiply-adds (vectorised) and one scatter or gather.
+// column is one contiguous pass (vectorised), its triangle and the rows below together: in two
+// passes, each column's start was a cache miss (1.5x CHOLMOD's speed at 6.5e7 entries, not 2x).
 void supernodal_solve(const cholmod_factor& L, const float* Lx, float* x, float* t) {
   const int* super = static_cast<const int*>(L.super);
   const int* pi = static_cast<const int*>(L.pi);
@@ -57,40 +58,31 @@ void supernodal_solve(const cholmod_factor& L, const float* Lx, float* x, float*
   const int ns = static_cast<int>(L.nsuper);
   for (int k = 0; k < ns; ++k) {
     const int nc = super[k + 1] - super[k], nr = pi[k + 1] - pi[k], no = nr - nc;
-    const float* A = Lx + px[k];
     const int* R = rows + pi[k] + nc;
     float* x1 = x + super[k];
-    for (int j = 0; j < nc; ++j) {
-      const float xj = x1[j] / A[j + j * nr];
-      x1[j] = xj;
-      for (int i = j + 1; i < nc; ++i) x1[i] -= A[i + j * nr] * xj;
-    }
     for (int i = 0; i < no; ++i) t[i] = 0;
     for (int j = 0; j < nc; ++j) {
-      const float xj = x1[j], *a = A + j * nr + nc;
-      for (int i = 0; i < no; ++i) t[i] += a[i] * xj;
+      const float *a = Lx + px[k] + j * nr, *below = a + nc;
+      const float xj = x1[j] / a[j];
+      x1[j] = xj;
+      for (int i = j + 1; i < nc; ++i) x1[i] -= a[i] * xj;
+      for (int i = 0; i < no; ++i) t[i] += below[i] * xj;
     }
     for (int i = 0; i < no; ++i) x[R[i]] -= t[i];
   }
   for (int k = ns - 1; k >= 0; --k) {
     const int nc = super[k + 1] - super[k], nr = pi[k + 1] - pi[k], no = nr - nc;
-    const float* A = Lx + px[k];
     const int* R = rows + pi[k] + nc;
     float* x1 = x + super[k];
     for (int i = 0; i < no; ++i) t[i] = x[R[i]];
-    for (int j = 0; j < nc; ++j) {
-      const float* a = A + j * nr + nc;
-      float acc = 0;
-#pragma omp simd reduction(+ : acc)
-      for (int i = 0; i < no; ++i) acc += a[i] * t[i];
-      x1[j] -= acc;
-    }
     for (int j = nc - 1; j >= 0; --j) {
-      const float* a = A + j * nr;
-      float acc = 0;
-#pragma omp simd reduction(+ : acc)
-      for (int i = j + 1; i < nc; ++i) acc += a[i] * x1[i];
-      x1[j] = (x1[j] - acc) / a[j];
+      const float *a = Lx + px[k] + j * nr, *below = a + nc;
+      float in = 0, out = 0;
+#pragma omp simd reduction(+ : in)
+      for (int i = j + 1; i < nc; ++i) in += a[i] * x1[i];
+#pragma omp simd reduction(+ : out)
+      for (int i = 0; i < no; ++i) out += below[i] * t[i];
+      x1[j] = (x1[j] - in - out) / a[j];
     }
   }
 }
