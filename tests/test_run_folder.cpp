@@ -5,6 +5,7 @@
 #include <cmath>
 #include <cstdint>
 #include <cstdio>
+#include <cstring>
 #include <filesystem>
 #include <fstream>
 #include <map>
@@ -15,6 +16,7 @@ import lagrain.energies;
 import lagrain.linalg;
 import lagrain.app;
 import lagrain.io;
+import lagrain.output;
 import lagrain.testing;
 
 namespace fs = std::filesystem;
@@ -317,3 +319,30 @@ TEST_CASE("TheGalleryShearBandStaysAnEquilibriumOfIntactPairsAndContacts") {
   recheck(out, 1.0, 20);  // 1 350 free unknowns: the dense inertia at every 20th state and the last
 }
 
+
+TEST_CASE("EveryNumberIsWrittenIn17SignificantDigitsAndReadsBackToTheSameDouble") {
+  // output::number against printf's %.17g (the contract's form) and strtod: random bit patterns
+  // (every exponent, subnormals), values of a path's size, and the special ones.
+  std::vector<double> values = {0.0, -0.0, 1.0, 0.1, -2.5e-7, 5e-324, -5e-324, 2.2250738585072014e-308, 1.7976931348623157e308,
+                                1e16, 1e17, 123456789012345678.0, 1e-5, 1e-4, HUGE_VAL, -HUGE_VAL};
+  std::uint64_t state = 0x9e3779b97f4a7c15ull;
+  for (int i = 0; i < 200000; ++i) {
+    state = state * 6364136223846793005ull + 1442695040888963407ull;
+    double v = 0;
+    std::memcpy(&v, &state, sizeof v);
+    values.push_back(i % 2 ? v : std::ldexp(static_cast<double>(state >> 11), -50) - 4096.0);
+  }
+  int mismatches = 0, inexact = 0;
+  for (const double v : values) {
+    if (std::isnan(v)) continue;
+    char expected[64];
+    std::snprintf(expected, sizeof expected, "%.17g", v);
+    const std::string written = output::number(v);
+    mismatches += written != expected;
+    const double back = std::strtod(written.c_str(), nullptr);
+    inexact += std::memcmp(&back, &v, sizeof v) != 0;
+  }
+  CHECK(mismatches == 0);
+  CHECK(inexact == 0);
+  CHECK(output::number(std::nan("")) == "nan");
+}
