@@ -15,6 +15,7 @@
 #include <string>
 #include <thread>
 #include <vector>
+#include <fmt/format.h>
 import lagrain.app;
 import lagrain.io;
 import lagrain.testing;
@@ -35,23 +36,25 @@ int lines(const fs::path& f) {
   return n;
 }
 
-pid_t spawn(const std::vector<std::string>& args) {
+// Starts the program with `args`; its standard error goes to `err` (default: nowhere).
+pid_t spawn(const std::vector<std::string>& args, const std::string& err = "/dev/null") {
   std::vector<char*> argv;
   for (const auto& a : args) argv.push_back(const_cast<char*>(a.c_str()));
   argv.push_back(nullptr);
   posix_spawn_file_actions_t actions;
   posix_spawn_file_actions_init(&actions);
   posix_spawn_file_actions_addopen(&actions, 1, "/dev/null", O_WRONLY, 0);
-  posix_spawn_file_actions_addopen(&actions, 2, "/dev/null", O_WRONLY, 0);
+  posix_spawn_file_actions_addopen(&actions, 2, err.c_str(), O_WRONLY | O_CREAT | O_TRUNC, 0644);
   pid_t pid = -1;
   REQUIRE(posix_spawn(&pid, argv[0], &actions, nullptr, argv.data(), environ) == 0);
   posix_spawn_file_actions_destroy(&actions);
   return pid;
 }
 
-// Starts a run, waits until path.csv has `rows` rows, sends `sig`; returns the exit status.
-int interrupt_run(const fs::path& scene, const fs::path& out, int rows, int sig) {
-  const pid_t pid = spawn({LAGRAIN_BINARY, "run", scene.string(), "--out", out.string()});
+// Starts a run, waits until path.csv has `rows` rows, does `act` to it (its pid); returns the exit status.
+template <class Act>
+int act_on_run(const fs::path& scene, const fs::path& out, int rows, const Act& act, const std::string& err = "/dev/null") {
+  const pid_t pid = spawn({LAGRAIN_BINARY, "run", scene.string(), "--out", out.string()}, err);
   const auto start = std::chrono::steady_clock::now();
   int status = 0;
   for (;;) {
@@ -60,19 +63,30 @@ int interrupt_run(const fs::path& scene, const fs::path& out, int rows, int sig)
     REQUIRE(std::chrono::steady_clock::now() - start < std::chrono::seconds(120));
     std::this_thread::sleep_for(std::chrono::milliseconds(2));
   }
-  kill(pid, sig);
+  act(pid);
   waitpid(pid, &status, 0);
   return status;
+}
+
+// Starts a run, waits until path.csv has `rows` rows, sends `sig`; returns the exit status.
+int interrupt_run(const fs::path& scene, const fs::path& out, int rows, int sig) {
+  return act_on_run(scene, out, rows, [sig](pid_t pid) { kill(pid, sig); });
 }
 
 // Every file the run left under its own name is whole: every state has a row per grain, path.csv
 // rows have all their columns. A kill between a write and its rename may leave FILE.tmp beside
 // the whole FILE; the resumed run removes it (require_no_temporaries).
-void require_whole(const fs::path& out) {
+// Returns how many states there are (in `states`, a folder of out).
+int require_whole(const fs::path& out, const std::string& states = "states") {
   const int grains = lines(out / "model" / "grains.csv") - 1;
-  for (const auto& e : fs::directory_iterator(out / "states"))
-    if (e.path().extension() != ".tmp") REQUIRE(lines(e.path()) == grains + 1);  // a .tmp may be cut anywhere
+  int whole = 0;
+  for (const auto& e : fs::directory_iterator(out / states))
+    if (e.path().extension() != ".tmp") {  // a .tmp may be cut anywhere
+      REQUIRE(lines(e.path()) == grains + 1);
+      ++whole;
+    }
   REQUIRE(io::read_csv(out / "path.csv").header.size() == 14);  // the reader refuses a row of other length
+  return whole;
 }
 
 void require_no_temporaries(const fs::path& out) {
@@ -92,15 +106,21 @@ void require_same_run(const fs::path& a, const fs::path& b) {
   REQUIRE(states == static_cast<std::size_t>(std::distance(fs::directory_iterator(b / "states"), {})));
 }
 
+// A scratch folder `name` with scene.toml (the jammed band: long enough to catch mid-path, with
+// failures) and its uninterrupted run in whole/.
+fs::path jammed_band_run(const std::string& name) {
+  const fs::path dir = testing::scratch(name);
+  fs::remove_all(dir);
+  fs::create_directories(dir);
+  std::ofstream(dir / "scene.toml") << testing::jammed_band;
+  REQUIRE(app::run((dir / "scene.toml").string(), (dir / "whole").string(), {.quiet = true}) == 0);
+  return dir;
+}
+
 }  // namespace
 
 TEST_CASE("AKilledRunResumedWritesWhatTheUninterruptedRunWrites") {
-  const fs::path dir = testing::scratch("resume");
-  fs::remove_all(dir);
-  fs::create_directories(dir);
-  const fs::path scene = dir / "scene.toml";
-  std::ofstream(scene) << testing::jammed_band;  // long enough to catch mid-path, with failures
-  REQUIRE(app::run(scene.string(), (dir / "whole").string(), {.quiet = true}) == 0);
+  const fs::path dir = jammed_band_run("resume"), scene = dir / "scene.toml";
   const int total = lines(dir / "whole" / "path.csv") - 1;
   REQUIRE(total > 100);
   REQUIRE(lines(dir / "whole" / "model" / "broken.csv") > 2);  // failures happen along the way
@@ -117,12 +137,7 @@ TEST_CASE("AKilledRunResumedWritesWhatTheUninterruptedRunWrites") {
 }
 
 TEST_CASE("CtrlCStopsAfterTheCurrentStepAndTheRunCanBeResumed") {
-  const fs::path dir = testing::scratch("resume-int");
-  fs::remove_all(dir);
-  fs::create_directories(dir);
-  const fs::path scene = dir / "scene.toml";
-  std::ofstream(scene) << testing::jammed_band;
-  REQUIRE(app::run(scene.string(), (dir / "whole").string(), {.quiet = true}) == 0);
+  const fs::path dir = jammed_band_run("resume-int"), scene = dir / "scene.toml";
   const int status = interrupt_run(scene, dir / "stopped", 40, SIGINT);
   REQUIRE(WIFEXITED(status));
   REQUIRE(WEXITSTATUS(status) == 1);  // stopped early, said why, kept everything
@@ -132,6 +147,40 @@ TEST_CASE("CtrlCStopsAfterTheCurrentStepAndTheRunCanBeResumed") {
   REQUIRE(app::run(scene.string(), (dir / "stopped").string(), {.quiet = true, .resume = true}) == 0);
   require_same_run(dir / "whole", dir / "stopped");
   require_no_temporaries(dir / "stopped");
+}
+
+TEST_CASE("AWriteThatFailsMidRunStopsWithItsErrorKeepsWhatWasWrittenAndTheMendedFolderResumes") {
+  // The run folder's files are written on a thread of their own: a write that fails there must
+  // still stop the run with one line naming the file and a non-zero exit, leave every file written
+  // before it whole, and let --resume finish the run as if nothing had happened once the folder is
+  // mended. The failure: states/ becomes a plain file while the run goes on (root may write
+  // anywhere, so permissions would not do).
+  const fs::path dir = jammed_band_run("resume-write"), scene = dir / "scene.toml";
+  const fs::path out = dir / "failed", err = dir / "stderr.txt";
+  const int status = act_on_run(scene, out, 40, [&](pid_t) {
+    fs::rename(out / "states", out / "states-kept");
+    std::ofstream(out / "states") << "not a folder\n";
+  }, err.string());
+  REQUIRE(WIFEXITED(status));
+  CHECK(WEXITSTATUS(status) == 1);
+  const std::string message = read(err);
+  INFO(message);
+  CHECK(std::count(message.begin(), message.end(), '\n') == 1);
+  CHECK(message.rfind("lagrain: ", 0) == 0);
+  CHECK(message.find((out / "states").string()) != std::string::npos);
+  // What was written before the failure is whole: every state kept, and path.csv; and nothing
+  // after the failed file: every row of path.csv has its state.
+  CHECK(require_whole(out, "states-kept") >= 40);
+  for (const auto& row : io::read_csv(out / "path.csv").rows) {
+    INFO("step " << row[0]);
+    CHECK(fs::exists(out / "states-kept" / fmt::format("step-{:05d}.csv", std::stoi(row[0]))));
+  }
+  // Mended, the folder resumes to the uninterrupted run's files.
+  fs::remove(out / "states");
+  fs::rename(out / "states-kept", out / "states");
+  REQUIRE(app::run(scene.string(), out.string(), {.quiet = true, .resume = true}) == 0);
+  require_same_run(dir / "whole", out);
+  require_no_temporaries(out);
 }
 
 TEST_CASE("ResumeRefusesAFolderOfAnotherScene") {

@@ -51,6 +51,7 @@ struct Background::Impl {
   std::condition_variable changed;
   std::deque<std::function<void()>> jobs;
   std::exception_ptr error;  // the first job's that threw, until rethrown
+  bool failed = false;       // a job threw: every later one is dropped
   bool running = false, stop = false;
   int queued = 8;
   std::thread worker;
@@ -62,6 +63,13 @@ struct Background::Impl {
       if (jobs.empty()) return;  // stop, and nothing left
       std::function<void()> job = std::move(jobs.front());
       jobs.pop_front();
+      if (failed) {  // a file after the failed one could claim what it lacks (a checkpoint past a lost state)
+        lock.unlock();
+        job = nullptr;
+        lock.lock();
+        changed.notify_all();
+        continue;
+      }
       running = true;
       lock.unlock();
       std::exception_ptr e;
@@ -72,7 +80,7 @@ struct Background::Impl {
       }
       job = nullptr;  // its copies go before the next one is taken
       lock.lock();
-      if (e && !error) error = e;
+      if (e && !failed) error = e, failed = true;
       running = false;
       changed.notify_all();
     }
@@ -108,6 +116,7 @@ void Background::submit(std::function<void()> job) {
   }
   std::unique_lock lock(impl_->mutex);
   impl_->rethrow(lock);
+  if (impl_->failed) return;  // said once; nothing is written after a failure
   impl_->changed.wait(lock, [&] { return static_cast<int>(impl_->jobs.size()) < impl_->queued; });
   impl_->jobs.push_back(std::move(job));
   impl_->changed.notify_all();

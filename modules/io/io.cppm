@@ -21,8 +21,11 @@ void write_atomic(const std::filesystem::path& file, std::string_view bytes);
 // Jobs run in the order given on one thread of their own (a run's files, formatted and written
 // while the path goes on), or at once in the caller when not `threaded`. A job's exception is kept
 // and rethrown by the next submit() or by wait(), which returns once every job submitted has run;
-// later jobs still run (each file is whole or absent). submit() waits while `queued` jobs are
-// pending, so the jobs' copies of a state never pile up. The destructor waits, saying nothing.
+// the jobs after a failed one are dropped, and so are those submitted after it, as they would never
+// be submitted in the caller (a file written after the failed one could claim what it lacks: a
+// checkpoint past a state that was not written, which --resume would then skip). Each file is whole
+// or absent. submit() waits while `queued` jobs are pending, so the jobs' copies of a state never
+// pile up. The destructor waits, saying nothing.
 class Background {
  public:
   explicit Background(bool threaded, int queued = 8);
