@@ -13,8 +13,6 @@ module;
 #include <stdexcept>
 #include <string>
 #include <vector>
-#include <cstdio>
-#include <cstdlib>
 module lagrain.linalg;
 import :mumps;
 
@@ -46,16 +44,22 @@ int count_negative(std::size_t n, const D& d, double zero_pivot, bool& zero) {
   return negative;
 }
 
+// A supernodal factor's structure (CHOLMOD's arrays): supernode k holds columns super[k] ..
+// super[k+1] - 1, its rows are rows[pi[k] .. pi[k+1]), its values start at px[k].
+struct Supernodes {
+  const int *super, *pi, *px, *rows;
+  int count;
+  explicit Supernodes(const cholmod_factor& L)
+      : super(static_cast<const int*>(L.super)), pi(static_cast<const int*>(L.pi)), px(static_cast<const int*>(L.px)),
+        rows(static_cast<const int*>(L.s)), count(static_cast<int>(L.nsuper)) {}
+};
+
 // L L^T x = x in place on a supernodal factor's structure with values Lx (CHOLMOD's layout: per
 // supernode a column-major block of its rows, the diagonal block first) and t as workspace. Each
 // column is one contiguous pass (vectorised), its triangle and the rows below together: in two
 // passes, each column's start was a cache miss (1.5x CHOLMOD's speed at 6.5e7 entries, not 2x).
 void supernodal_solve(const cholmod_factor& L, const float* Lx, float* x, float* t) {
-  const int* super = static_cast<const int*>(L.super);
-  const int* pi = static_cast<const int*>(L.pi);
-  const int* px = static_cast<const int*>(L.px);
-  const int* rows = static_cast<const int*>(L.s);
-  const int ns = static_cast<int>(L.nsuper);
+  const auto [super, pi, px, rows, ns] = Supernodes(L);
   for (int k = 0; k < ns; ++k) {
     const int nc = super[k + 1] - super[k], nr = pi[k + 1] - pi[k], no = nr - nc;
     const int* R = rows + pi[k] + nc;
@@ -90,11 +94,7 @@ void supernodal_solve(const cholmod_factor& L, const float* Lx, float* x, float*
 // z = L L^T v on the same structure, in double precision: the factored matrix (permuted) applied
 // to v without the matrix itself, for precondition()'s check. v is left unchanged; w is workspace.
 void supernodal_product(const cholmod_factor& L, const double* Lx, const double* v, double* w, double* z) {
-  const int* super = static_cast<const int*>(L.super);
-  const int* pi = static_cast<const int*>(L.pi);
-  const int* px = static_cast<const int*>(L.px);
-  const int* rows = static_cast<const int*>(L.s);
-  const int ns = static_cast<int>(L.nsuper);
+  const auto [super, pi, px, rows, ns] = Supernodes(L);
   for (int k = 0; k < ns; ++k) {  // w = L^T v
     const int nc = super[k + 1] - super[k], nr = pi[k + 1] - pi[k];
     const double* A = Lx + px[k];
@@ -346,7 +346,6 @@ struct SparseSolver::Impl {
       supernodal_product(*cholesky, Lx, e.data(), w.data(), z.data());
       double miss = 0, size = 0;  // |A (x_single - x)| against |b|
       for (std::size_t i = 0; i < n; ++i) miss += z[i] * z[i], size += b[i] * b[i];
-      if (std::getenv("LAGRAIN_SINGLE_DEBUG")) std::fprintf(stderr, "SINGLE %.3e\n", std::sqrt(miss / size));
       single_state = miss <= SparseSolver::single_precision_check * SparseSolver::single_precision_check * size
                          ? Single::accurate
                          : Single::inaccurate;
