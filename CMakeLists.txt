@@ -78,6 +78,7 @@ target_sources(lagrain_core PUBLIC FILE_SET CXX_MODULES BASE_DIRS modules FILES
   modules/scene/scene.cppm
   modules/scene/reader.cppm
   modules/geometry/geometry.cppm
+  modules/packing/packing.cppm
   modules/energies/energies.cppm
   modules/energies/contact.cppm
   modules/linalg/krylov.cppm

@@ -157,7 +157,7 @@ TEST_CASE("RefusedTooLargeLattice") {
 }
 
 TEST_CASE("RefusedLooseGrain") {
-  expect_refused({.scene = edit(good_scene, "nx = 4\nny = 3", "lattice = \"file\"\nfile = \"packing.csv\""),
+  expect_refused({.scene = edit(good_scene, "nx = 4\nny = 3", "lattice = \"file\"\nfile = \"packing.csv\"\nloose = \"refuse\""),
                   .files = {{"packing.csv", "x,y,radius\n0,0,0.5\n1,0,0.5\n0,1,0.5\n1,1,0.5\n8,0.5,0.5\n"}},
                   .names = {"scene.toml: grain 4 has no interaction", "it is loose"}});
 }

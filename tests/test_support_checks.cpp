@@ -30,6 +30,7 @@ scene::Scene packing(const TempDir& dir, const std::string& rows) {
   s.file = "in-code.toml";
   s.grains.lattice = scene::Lattice::file;
   s.grains.file = dir.write("packing.csv", "x,y,radius\n" + rows);
+  s.grains.loose = scene::Loose::refuse;  // the refusals below (the default pins loose grains: test_zero_modes)
   s.render.frames = false;
   return s;
 }

@@ -220,6 +220,7 @@ int bench(const BenchOptions& o) {
   }
   const linalg::Threads threads = linalg::use_threads(o.threads);
   if (o.load) return bench_load(o, threads);
+  if (o.jammed) return bench_jammed(o.counts);
   std::vector<int> sides = o.sides.empty() ? std::vector<int>{10, 100, 316} : o.sides;
   const int repeats = std::max(o.repeats, 1);
   if (o.step) {

@@ -35,6 +35,8 @@ struct BenchOptions {
   int threads = 0;             // --threads; 0: the cores available
   bool load = false;           // --load: one static state quiet and beside two busy loops instead
   bool factorizations = false; // --factorizations: CHOLMOD and MUMPS on 1 and on every MPI rank, time and memory per rank
+  bool jammed = false;         // --jammed: the jammed generator at `counts` grains, and one step of its packing
+  std::vector<int> counts;     // default 1000, 10000, 100000
 };
 
 // `lagrain bench`: per-iteration timings of each linear solver, or of one whole step.
@@ -208,6 +210,10 @@ scene::Scene sheared(int side);
 int bench_load(const BenchOptions& options, const linalg::Threads& threads);
 // `lagrain bench --factorizations` (bench_factor.cpp): one factorisation per solver and size, per rank.
 int bench_factorizations(const BenchOptions& options);
+// `lagrain bench --jammed` (bench_jammed.cpp): generator time, packing fraction and contacts, one step.
+int bench_jammed(const std::vector<int>& counts);
+// The benchmark's jammed membrane: `count` grains, bonded within 1e-3, bottom clamped, top moved by 1.
+scene::Scene jammed_shear(int count);
 
 // A command under MPI (ranks.cpp): with more than one rank, rank 0 runs `command` once every rank has
 // the same scene text (empty: none to compare) and the others serve its factorisations; each returns

@@ -56,6 +56,45 @@ Assembler::Assembler(const Model& model, AssemblerOptions options) : model_(mode
   kfp_ubar_.resize(3 * n);
   ubar_full_.assign(3 * n, 0.0);
   for (std::size_t q = 0; q < model.prescribed_dofs.size(); ++q) ubar_full_[model.prescribed_dofs[q]] = model.ubar[q];
+  // A pinned row is a spring of the stiffest law's stiffness (rotations per radian: times r^2), so
+  // that pinning leaves K_ff's scale, and its conditioning, as they were.
+  double k = model.contact ? model.contact_stiffness : 0.0;
+  const double r2 = model.length_scale * model.length_scale;
+  for (const auto& c : model.constants) k = std::max({k, c.a, c.c, c.b / r2});
+  if (!(k > 0)) k = 1;
+  pin_stiffness_.resize(model.free());
+  for (int f = 0; f < model.free(); ++f) pin_stiffness_[f] = model.free_dofs[f] % 3 == 2 ? k * r2 : k;
+  is_pinned_.assign(model.free(), 0);
+}
+
+void Assembler::pin(const std::vector<double>& u, Evaluation& out, bool want_matrix) {
+  const Model& m = model_;
+  zero_.find(m, u, active_);
+  std::vector<int> now;
+  for (int d : zero_.dofs()) now.push_back(m.free_index[d]);
+  if (now != pinned_) {
+    for (int f : pinned_) is_pinned_[f] = 0;
+    pinned_ = std::move(now);
+    for (int f : pinned_) is_pinned_[f] = 1;
+    ++pin_version_;
+  }
+  if (pinned_.empty()) return;
+  double rr = 0;
+  for (int f : pinned_) out.residual[f] = 0;
+  for (double r : out.residual) rr += r * r;
+  out.residual_norm = std::sqrt(rr);
+  if (!want_matrix) return;
+  for (int f : pinned_) out.dr_dlambda[f] = 0;
+  for (int c = 0; c < matrix_.n; ++c) {
+    const int first = matrix_.colptr[c], last = matrix_.colptr[c + 1];
+    if (is_pinned_[c]) {
+      for (int e = first; e < last; ++e) matrix_.values[e] = 0;
+      matrix_.values[last - 1] = pin_stiffness_[c];  // the diagonal: last of its column
+      continue;
+    }
+    for (int e = first; e < last; ++e)
+      if (is_pinned_[matrix_.rowind[e]]) matrix_.values[e] = 0;
+  }
 }
 
 void Assembler::build_pattern() {
@@ -189,6 +228,7 @@ void Assembler::evaluate(const std::vector<double>& u, double lambda, bool want_
   }
   out.residual_norm = std::sqrt(rr);
   out.reference_norm = std::max({std::sqrt(ss), std::abs(lambda) * std::sqrt(ff), m.force_scale});
+  pin(u, out, want_matrix);
 }
 
 namespace {
@@ -214,8 +254,9 @@ energies::Vec6 at(const std::vector<double>& all, const std::array<int, 6>& dof)
 
 double Assembler::curvature(const std::vector<double>& u, const std::vector<double>& v) const {
   const Model& m = model_;
-  const std::vector<double> all = on_all(m, v);
+  std::vector<double> all = on_all(m, v);
   double sum = 0;
+  for (int f : pinned_) all[m.free_dofs[f]] = 0, sum += pin_stiffness_[f] * v[f] * v[f];  // the pinned rows' springs
   for (std::size_t p = 0; p < m.pairs.size(); ++p)
     sum += energies::curvature(m.geometry[p], m.constants[p], pair_state(m, p, u), at(all, pair_dofs(m, p)));
   return sum + contact_curvature(u, all);
@@ -223,7 +264,8 @@ double Assembler::curvature(const std::vector<double>& u, const std::vector<doub
 
 void Assembler::apply(const std::vector<double>& u, const std::vector<double>& v, std::vector<double>& out) const {
   const Model& m = model_;
-  const std::vector<double> all = on_all(m, v);
+  std::vector<double> all = on_all(m, v);
+  for (int f : pinned_) all[m.free_dofs[f]] = 0;
   std::vector<double> sum(m.dofs(), 0.0);
   energies::Vec6 h;
   for (std::size_t p = 0; p < m.pairs.size(); ++p) {
@@ -234,6 +276,7 @@ void Assembler::apply(const std::vector<double>& u, const std::vector<double>& v
   add_contact_apply(u, all, sum);
   out.resize(m.free());
   for (int f = 0; f < m.free(); ++f) out[f] = sum[m.free_dofs[f]];
+  for (int f : pinned_) out[f] = pin_stiffness_[f] * v[f];
 }
 
 }  // namespace lagrain::assembly

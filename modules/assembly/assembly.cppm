@@ -47,6 +47,8 @@ struct Model {
   double length_scale = 1;           // mean radius: weighs rotations in norms
   double force_scale = 1;            // 1e-3 max(a, c, b/r^2) r sqrt(free): a force of a strain of
                                      // r/1000 on every free component; the convergence test's floor
+  scene::Loose loose = scene::Loose::refuse;  // [grains] loose: what check_support does with loose pieces
+  std::vector<int> dropped;          // loose = "drop": ids (before the drop) of the grains removed
   int dofs() const { return static_cast<int>(free_index.size()); }
   int free() const { return static_cast<int>(free_dofs.size()); }
   bool loaded() const;               // any non-zero load
@@ -55,8 +57,9 @@ struct Model {
 // Builds the model a scene describes; throws scene::SceneError for contradictory or empty input.
 Model build_model(const scene::Scene& scene);
 
-// Throws scene::SceneError when the model cannot be solved: a loose grain, a cluster free to move
-// rigidly, or a solve larger than the machine's memory. O(n); build_model calls it last.
+// Throws scene::SceneError when the model cannot be solved: a loose grain (with loose = "refuse"; else
+// one that carries a load), a cluster free to move rigidly that its constraints were meant to hold, or
+// a solve larger than the machine's memory. O(n); build_model calls it last.
 void check_support(const Model& model, const std::filesystem::path& scene_file);
 
 // Everything one evaluation at (u, lambda) produces.
@@ -97,6 +100,42 @@ std::vector<Contact> active_contacts(const Model& model, const std::vector<doubl
 // u0 to u1 (infinity when none come near): a grain that jumps past another shows here.
 double closest_approach(const Model& model, const std::vector<double>& u0, const std::vector<double>& u1);
 
+// Why a component is pinned (README, "Zero modes").
+enum class PinCause : char {
+  rotation,  // the rotation of a grain without bonds: frictionless contact exerts no torque
+  rattler,   // a rigid motion of a piece (a grain, or grains held together by bonds) that nothing touches
+  floppy,    // a rigid motion of a piece whose contacts do not fix it (one contact, contacts on a line)
+};
+inline constexpr const char* pin_cause_name(PinCause c) {
+  return c == PinCause::rotation ? "rotation" : c == PinCause::rattler ? "rattler" : "floppy";
+}
+
+// The zero modes of a state, found from the bonds, the active contacts and the prescribed
+// components (zero_modes.cpp): the fewest free components whose pinning leaves K_ff regular and
+// changes no equilibrium. Pieces held by their constraints are never looked at again.
+class ZeroModes {
+ public:
+  // At u with these active contacts (i < j); the pieces follow the model's pairs that still hold.
+  void find(const Model& model, const std::vector<double>& u, const std::vector<std::array<int, 2>>& contacts);
+  const std::vector<int>& dofs() const { return dofs_; }  // unknowns, ascending
+  const std::vector<PinCause>& causes() const { return causes_; }
+  // Whether some piece is not held by its constraints (else find() never pins anything).
+  bool any_loose() const { return !loose_.empty(); }
+  void clusters(const Model& model);
+
+ private:
+  std::vector<char> holds_;                  // per pair, as the pieces were last found
+  std::vector<int> cluster_;                 // per grain: its piece (the smallest id in it)
+  std::vector<std::vector<int>> members_;    // per piece root: its grains
+  std::vector<int> loose_;                   // pieces not held by their prescribed components alone
+  std::vector<std::array<double, 2>> centroid_;
+  std::vector<int> dofs_;
+  std::vector<PinCause> causes_;
+  std::array<double, 3> row(const Model& m, int dof, const std::vector<double>* u) const;
+  void centre(const Model& m, int piece, const std::vector<double>* u);
+  int prescribed_rank(const Model& m, int piece, const std::vector<double>* u);
+};
+
 // The assembly's parallel loops (README, Threads).
 struct AssemblerOptions {
   int parallel_min_pairs = 50000;  // fewer pairs are assembled on one thread: the barriers between
@@ -118,6 +157,13 @@ class Assembler {
   // K_ff v at u in the same strain form (energies::apply), on the free unknowns.
   void apply(const std::vector<double>& u, const std::vector<double>& v, std::vector<double>& out) const;
   const Model& model() const { return model_; }
+  // The zero modes pinned at the last evaluation (README, "Zero modes"): free indices, ascending, and
+  // why; their rows and columns of K_ff are those of a spring of the pairs' stiffness, their residual
+  // and dr/dlambda zero. pin_version() changes whenever the set does.
+  const std::vector<int>& pinned() const { return pinned_; }
+  const std::vector<PinCause>& pin_causes() const { return zero_.causes(); }
+  const std::vector<int>& pinned_dofs() const { return zero_.dofs(); }
+  int pin_version() const { return pin_version_; }
   int colours() const { return static_cast<int>(colour_start_.size()) - 1; }
   // Per-pair energies of the last evaluation (for colouring and output).
   const std::vector<energies::PairEnergy>& pair_energies() const { return pair_energy_; }
@@ -144,6 +190,14 @@ class Assembler {
   std::vector<std::array<int, 3>> candidates_;  // i, j, and the failed pair joining them or -1
   std::vector<std::array<int, 2>> held_;        // contact pairs (not pairs) the pattern holds, sorted
   int patterns_ = 0;
+  // Zero modes (zero_modes.cpp): the active contacts of the last evaluation, the pins found there.
+  ZeroModes zero_;
+  std::vector<std::array<int, 2>> active_;
+  std::vector<int> pinned_;
+  std::vector<char> is_pinned_;          // per free unknown
+  std::vector<double> pin_stiffness_;    // per free unknown: the pinned row's diagonal
+  int pin_version_ = 0;
+  void pin(const std::vector<double>& u, Evaluation& out, bool want_matrix);
   void build_pattern();                  // K_ff's pattern and the pairs' slots, from pairs + pattern_contacts_
   bool detect(const std::vector<double>& u);  // candidates_ at u, growing the pattern; false if not finite
   // Verlet's skin: the unknowns and intact flags of the last detection, and how far (candidate_reach

@@ -192,6 +192,7 @@ void Assembler::add_contacts(const std::vector<double>& u, bool want_matrix, Eva
   const Model& m = model_;
   out.contact = 0;
   out.contacts = 0;
+  active_.clear();
   energies::Vec4 g;
   energies::Mat4 H;
   for (const auto& c : candidates_) {  // serial, in (i, j) order: few, and the sum order is fixed
@@ -202,6 +203,7 @@ void Assembler::add_contacts(const std::vector<double>& u, bool want_matrix, Eva
     if (!e.active()) continue;
     out.contact += e.energy;
     ++out.contacts;
+    active_.push_back({i, j});
     const int dof[4] = {3 * i, 3 * i + 1, 3 * j, 3 * j + 1};
     for (int a = 0; a < 4; ++a) force_[dof[a]] += g[a];
     if (!want_matrix) continue;

@@ -12,6 +12,7 @@ module;
 #include <vector>
 #include <fmt/format.h>
 module lagrain.assembly;
+import lagrain.packing;
 
 namespace lagrain::assembly {
 
@@ -21,6 +22,52 @@ namespace {
 double unit_uniform(std::mt19937_64& rng) { return static_cast<double>(rng() >> 11) * 0x1.0p-53; }
 
 std::string where(const scene::Scene& s, int line) { return fmt::format("{}:{}", s.file.string(), line); }
+
+// [grains] loose = "drop": the pieces (grains joined by pairs) with no prescribed component and no
+// load leave the model; the rest keep their order (ids renumbered), pairs, constants, thresholds,
+// prescribed components and loads.
+void drop_loose(Model& m) {
+  const int n = static_cast<int>(m.grains.size());
+  const auto of = rigid_support(m, std::vector<char>(m.pairs.size(), 1)).cluster;
+  std::vector<char> keep(n, 0);
+  for (int d = 0; d < m.dofs(); ++d)
+    if (m.free_index[d] < 0 || m.load[d] != 0) keep[of[d / 3]] = 1;
+  std::vector<int> id(n, -1);
+  std::vector<geometry::Grain> grains;
+  for (int k = 0; k < n; ++k) {
+    if (!keep[of[k]]) {
+      m.dropped.push_back(k);
+      continue;
+    }
+    id[k] = static_cast<int>(grains.size());
+    grains.push_back(m.grains[k]);
+  }
+  if (m.dropped.empty()) return;
+  Model d;
+  for (std::size_t p = 0; p < m.pairs.size(); ++p) {
+    if (id[m.pairs[p].i] < 0) continue;  // a pair joins grains of one piece: both go or both stay
+    d.pairs.push_back({id[m.pairs[p].i], id[m.pairs[p].j]});
+    d.geometry.push_back(m.geometry[p]);
+    d.constants.push_back(m.constants[p]);
+    if (!m.limits.empty()) d.limits.push_back(m.limits[p]);
+  }
+  std::vector<int> dofs;
+  std::vector<double> ubar, u0;
+  for (std::size_t q = 0; q < m.prescribed_dofs.size(); ++q) {
+    const int dof = m.prescribed_dofs[q];
+    dofs.push_back(3 * id[dof / 3] + dof % 3), ubar.push_back(m.ubar[q]), u0.push_back(m.u0[q]);
+  }
+  std::vector<double> load;
+  for (int dof = 0; dof < m.dofs(); ++dof)
+    if (keep[of[dof / 3]]) load.push_back(m.load[dof]);
+  m.load = std::move(load);
+  m.grains = std::move(grains);
+  m.pairs = std::move(d.pairs), m.geometry = std::move(d.geometry), m.constants = std::move(d.constants);
+  m.limits = std::move(d.limits);
+  m.intact.assign(m.pairs.size(), 1);
+  m.free_index.assign(3 * m.grains.size(), -1);
+  set_prescribed(m, std::move(dofs), std::move(ubar), std::move(u0));
+}
 
 }  // namespace
 
@@ -167,7 +214,8 @@ void set_prescribed(Model& m, std::vector<int> dofs, std::vector<double> ubar, s
 
 Model build_model(const scene::Scene& scene) {
   Model m;
-  m.grains = geometry::build_grains(scene.grains);
+  m.grains = scene.grains.lattice == scene::Lattice::jammed ? packing::jammed_packing(scene.grains)
+                                                           : geometry::build_grains(scene.grains);
   m.pairs = geometry::find_pairs(m.grains, scene.grains.contact_tolerance);
   const int n = static_cast<int>(m.grains.size());
 
@@ -264,6 +312,16 @@ Model build_model(const scene::Scene& scene) {
               where(scene, ld.select.line), l + 1, component_name(d), k));
         m.load[3 * k + d] += f[d];
       }
+  }
+
+  m.loose = scene.grains.loose;
+  if (m.loose == scene::Loose::drop) {
+    drop_loose(m);
+    if (m.grains.empty()) throw scene::SceneError(fmt::format("{}: every grain is loose: nothing is left", scene.file.string()));
+    double rsum = 0;
+    for (const auto& g : m.grains) rsum += g.radius;
+    m.length_scale = rsum / static_cast<double>(m.grains.size());
+    m.force_scale = pair_force * std::sqrt(std::max<double>(m.free(), 1));
   }
 
   const bool moves = std::any_of(m.ubar.begin(), m.ubar.end(), [](double v) { return v != 0.0; });

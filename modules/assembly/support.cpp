@@ -96,12 +96,34 @@ struct Hold {
   }
 };
 
+// Pieces (grains joined by pairs) no component of which is prescribed, and whether a load acts on each.
+struct Pieces {
+  std::vector<int> of;            // per grain: its piece (the smallest id in it)
+  std::vector<char> prescribed;   // per piece root: some component prescribed
+  std::vector<char> loaded;       // per piece root: some load on it
+};
+Pieces pieces(const Model& m) {
+  const int n = static_cast<int>(m.grains.size());
+  Pieces p;
+  p.of = rigid_support(m, std::vector<char>(m.pairs.size(), 1)).cluster;
+  p.prescribed.assign(n, 0), p.loaded.assign(n, 0);
+  for (int d = 0; d < m.dofs(); ++d) {
+    if (m.free_index[d] < 0) p.prescribed[p.of[d / 3]] = 1;
+    if (m.load[d] != 0) p.loaded[p.of[d / 3]] = 1;
+  }
+  return p;
+}
+
 void check_loose(const Model& m, const std::vector<int>& degree, const std::filesystem::path& scene_file) {
   std::vector<int> first;
   std::size_t count = 0;
   std::array<bool, 3> free_seen{};
+  const Pieces p = m.loose == scene::Loose::refuse ? Pieces{} : pieces(m);
   for (int k = 0; k < static_cast<int>(m.grains.size()); ++k) {
     if (degree[k] > 0) continue;
+    // Kept loose grains are pinned until a contact holds them (README, Zero modes): unless a load
+    // drives them, which nothing would balance.
+    if (m.loose != scene::Loose::refuse && !p.loaded[k]) continue;
     bool loose = false;
     for (int d = 0; d < 3; ++d)
       if (m.free_index[3 * k + d] >= 0) loose = free_seen[d] = true;
@@ -113,6 +135,12 @@ void check_loose(const Model& m, const std::vector<int>& degree, const std::file
   std::vector<std::string> free;
   for (int d = 0; d < 3; ++d)
     if (free_seen[d]) free.push_back(component_name(d));
+  if (m.loose != scene::Loose::refuse)
+    throw scene::SceneError(fmt::format(
+        "{}: {} {} {} no interaction and {} a load that nothing balances before {} touches another grain: give {} "
+        "a neighbour or prescribe ux, uy and rotation",
+        scene_file.string(), count == 1 ? "grain" : "grains", id_list(first, count), count == 1 ? "has" : "have",
+        count == 1 ? "carries" : "carry", count == 1 ? "it" : "each", count == 1 ? "it" : "each"));
   throw scene::SceneError(fmt::format(
       "{}: {} {} {} no interaction and {} x, y, rotation are not all prescribed (free: {}): {} loose; give {} a "
       "neighbour or prescribe ux, uy and rotation",
@@ -126,6 +154,12 @@ void check_clusters(const Model& m, const std::vector<int>& degree, const std::f
   const Support support = rigid_support(m, std::vector<char>(m.pairs.size(), 1));
   std::vector<char> pinned(n, 0);
   for (int d : support.pins) pinned[support.cluster[d / 3]] = 1;
+  // Kept loose pieces (nothing prescribed, no load) are pinned until contacts hold them (README, Zero modes).
+  if (m.loose != scene::Loose::refuse) {
+    const Pieces p = pieces(m);
+    for (int r = 0; r < n; ++r)
+      if (support.cluster[r] == r && !p.prescribed[r] && !p.loaded[r]) pinned[r] = 0;
+  }
   std::vector<int> size(n, 0);
   for (int k = 0; k < n; ++k) ++size[support.cluster[k]];
 

@@ -44,6 +44,7 @@ bool Tracer::evaluate(Point& x) {
   assembly::apply_prescribed(m_, x.lambda, x.u);
   asm_->evaluate(x.u, x.lambda, true, ev_);
   ++evaluations_;
+  if (pin_reference_ && asm_->pinned_dofs() != *pin_reference_) pins_moved_ = true;
   summary_.assemble_seconds += std::chrono::duration<double>(Clock::now() - t).count();
   return std::isfinite(ev_.residual_norm) && std::isfinite(ev_.energy());
 }
@@ -65,7 +66,7 @@ linalg::FactorStatus Tracer::factorize(const linalg::SymmetricMatrix& K, Refacto
   factor_rl_ = ev_.dr_dlambda, factor_evaluation_ = evaluations_;  // for border()
   negative_ = solver_->negative_eigenvalues();
   factored_ = s != linalg::FactorStatus::singular;
-  factor_contacts_ = ev_.contacts, factor_version_ = model_version_;
+  factor_contacts_ = ev_.contacts, factor_version_ = model_version_, factor_pins_ = asm_->pin_version();
   return s;
 }
 
@@ -202,6 +203,9 @@ void Tracer::keep(Solved& s) const {
   s.contact = ev_.contact, s.contacts = ev_.contacts;  // issue 11
   s.reaction = ev_.reaction;
   s.residual = ev_.relative_residual();
+  s.pinned = asm_->pinned_dofs();
+  s.pin_causes.clear();
+  for (const auto c : asm_->pin_causes()) s.pin_causes.push_back(static_cast<char>(c));
 }
 
 double Tracer::lambda_scale(double lambda) const {

@@ -38,17 +38,9 @@ Overload Tracer::overload(const std::vector<double>& u, std::vector<Overload>* h
   return worst;
 }
 
-// Tangent components follow their unknowns when the free set changes.
-Tangent Tracer::remap(const Tangent& t, const std::vector<int>& old_free_dofs) const {
-  Tangent r{std::vector<double>(m_.free(), 0.0), t.lambda};
-  for (std::size_t f = 0; f < old_free_dofs.size(); ++f)
-    if (const int g = m_.free_index[old_free_dofs[f]]; g >= 0) r.u[g] = t.u[f];
-  return r;
-}
-
 // From the located state sc: the pairs at their threshold fail; equilibrium is found again at the
 // same lambda by ramping their stiffness to zero (so a brittle break needs no dynamic jump), clusters
-// cut loose are pinned in their free rigid modes, and pairs the new state overloads fail in turn
+// cut loose are left to the assembly's pins, and pairs the new state overloads fail in turn
 // (worst first) until none is. Each settled state is recorded with event = failure.
 bool Tracer::settle(Solved& cur, Tangent& t0, std::string& why) {
   std::vector<Overload> hits;
@@ -64,23 +56,14 @@ bool Tracer::settle(Solved& cur, Tangent& t0, std::string& why) {
     double tau = 0, dtau = 1;
     int its = 0;
     std::vector<double> hist;
-    bool pinned = false, leapt = false;
+    bool leapt = false;
     while (tau < 1) {
       const double next = std::min(1.0, tau + dtau);
       for (std::size_t h = 0; h < hits.size(); ++h)
         m_.constants[hits[h].pair] = {(1 - next) * k[h].a, (1 - next) * k[h].b, (1 - next) * k[h].c};
-      ++model_version_;  // K_ff lost stiffness: a factor from before is a stale preconditioner (issue 12)
-      if (next == 1 && !pinned) {
-        pinned = true;
-        const auto support = assembly::rigid_support(m_, active_, &x.u);  // contacts hold too (issue 11)
-        if (!support.pins.empty()) {
-          const auto old_free = m_.free_dofs;
-          assembly::freeze(m_, support.pins, x.u);
-          summary_.pinned += static_cast<int>(support.pins.size());
-          rebuild();
-          t0 = remap(t0, old_free);
-        }
-      }
+      // K_ff lost stiffness: a factor from before is a stale preconditioner (issue 12). What the
+      // failed pairs leave unheld is pinned by the assembly (README, "Zero modes") once they are gone.
+      ++model_version_;
       Point y = x;
       hist.clear();
       if (leapt ? descend(y, its, hist) : correct(y, nullptr, its, hist)) {

@@ -72,6 +72,10 @@ Summary Tracer::start(const PathState& c) {
   s0.x = {c.u, c.lambda};
   if (!evaluate(s0.x)) return finish(Termination::no_convergence, "the path state's equilibrium is not finite");
   keep(s0);
+  if (s0.pinned != c.pins)
+    return finish(Termination::no_convergence,
+                  fmt::format("the path state pins {} components, this model pins {} at its equilibrium: it is "
+                              "not a state of this model", c.pins.size(), s0.pinned.size()));
   s0.singular = factorize(Refactor::reference) == linalg::FactorStatus::singular;
   s0.negative = negative_;
   s0.t = {c.tangent, c.tangent_lambda};
@@ -93,6 +97,7 @@ PathState Tracer::state(const Solved& s0, const Loop& l) const {
   c.psi2 = psi2_, c.s0 = s0_;
   c.steps = summary_.steps, c.iterations = summary_.iterations, c.cutbacks = summary_.cutbacks;
   c.pinned = summary_.pinned, c.critical = summary_.critical, c.broken = summary_.broken;
+  c.pins = s0.pinned;
   c.known_lambda = l.known.lambda, c.known = l.known.u;
   c.contact_pattern = asm_->pattern_contacts();  // contact (issue 11)
   c.origin_lambda = l.origin.lambda, c.origin = l.origin.u;
@@ -219,6 +224,11 @@ bool Tracer::record(const Solved& sv, Event event, double ds, const char* branch
   s.tangent = sv.t.u;
   s.history = sv.history;
   s.u = sv.x.u;
+  s.pinned = sv.pinned, s.pin_causes = sv.pin_causes;
+  summary_.pinned_rotation = static_cast<int>(std::count(sv.pin_causes.begin(), sv.pin_causes.end(), 0));
+  summary_.pinned_rattler = static_cast<int>(std::count(sv.pin_causes.begin(), sv.pin_causes.end(), 1));
+  summary_.pinned_floppy = static_cast<int>(std::count(sv.pin_causes.begin(), sv.pin_causes.end(), 2));
+  summary_.pinned = std::max(summary_.pinned, static_cast<int>(sv.pinned.size()));
   summary_.final_lambda = sv.x.lambda;
   if (step_ > 0) summary_.steps = step_;
   if (event == Event::limit || event == Event::bifurcation)

@@ -47,7 +47,7 @@ bool Tracer::newton_update(const Tangent* plane, double rel, double& dl) {
 // Why GMRES on the old factor failed: what changed K_ff since it was made, else how GMRES ended.
 Refactor Tracer::stale_reason(linalg::KrylovStatus status) const {
   if (factor_version_ != model_version_) return Refactor::failure;
-  if (m_.contact && ev_.contacts != factor_contacts_) return Refactor::contact;
+  if (m_.contact && (ev_.contacts != factor_contacts_ || asm_->pin_version() != factor_pins_)) return Refactor::contact;
   return status == linalg::KrylovStatus::iteration_limit ? Refactor::krylov_limit : Refactor::krylov_stalled;
 }
 

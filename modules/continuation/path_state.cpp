@@ -19,7 +19,7 @@ namespace {
 // Version 1 was output's field-by-field copy; 2 drops fresh_branch for the pending switch (known)
 // and adds the inertia either side of each critical point, the branch's origin and the contact
 // pattern (issue 11).
-constexpr std::uint32_t state_version = 2;
+constexpr std::uint32_t state_version = 3;  // 3: the pinned zero modes
 
 struct Writer {
   std::string bytes;
@@ -106,6 +106,7 @@ template <class IO> void fields(IO& io, PathState& c) {
   io.field(c.known_lambda, "known_lambda"), io.field(c.known, "known");
   io.field(c.origin_lambda, "origin_lambda"), io.field(c.origin, "origin");
   io.field(c.contact_pattern, "contact_pattern");
+  io.field(c.pins, "pins");
 }
 
 }  // namespace
@@ -141,6 +142,8 @@ PathState deserialize(std::string_view bytes) {
   if (!c.mode.empty() && c.mode.size() != free) bad(fmt::format("mode of {} components", c.mode.size()));
   if (!c.known.empty() && c.known.size() != free) bad(fmt::format("known tangent of {} components", c.known.size()));
   if (!c.origin.empty() && c.origin.size() != c.u.size()) bad(fmt::format("origin of {} unknowns", c.origin.size()));
+  for (const int d : c.pins)
+    if (d < 0 || static_cast<std::size_t>(d) >= c.u.size()) bad(fmt::format("pinned unknown {} out of range", d));
   for (const auto& p : c.critical)
     if (p.type != Event::limit && p.type != Event::bifurcation) bad("a critical point of unknown type");
   for (const auto& b : c.broken)

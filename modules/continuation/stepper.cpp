@@ -61,11 +61,16 @@ bool Tracer::advance(const Solved& s0, const Tangent& t0, double sigma, bool lan
     x = out.x;
   } else if (riks_) {
     out = Solved{};
+    pin_reference_ = &s0.pinned, pins_moved_ = false;
     for (int f = 0; f < m_.free(); ++f) x.u[m_.free_dofs[f]] += sigma * t0.u[f];
     x.lambda += sigma * t0.lambda;
     const Point predicted = x;
-    if (!correct(x, &t0, out.iterations, out.history)) return false;
-    if (jumped(x0, predicted, x)) return false;
+    const bool converged = correct(x, &t0, out.iterations, out.history);
+    pin_reference_ = nullptr;
+    if (!converged) return false;
+    // A component pinned or released within the step (README, Zero modes) moves as the tangent could
+    // not foresee: a kink of the path, as a contact that opens, not a jump to another branch.
+    if (jumped(x0, predicted, x) && !pins_moved_) return false;
     if (land && crossed_end(x.lambda)) {
       // Land exactly on lambda_end: Newton at fixed lambda from the interpolated state.
       const double t = (o_.lambda_end - x0.lambda) / (x.lambda - x0.lambda);

@@ -90,7 +90,14 @@ std::string Summary::full() const {
   row("total", fmt::format("{:.4f}", total_seconds));
   s += "\nFailure\n";
   row("interactions failed", fmt::format("{}", broken.size()));
-  row("components pinned", fmt::format("{} (holding clusters cut loose)", pinned));
+  row("components pinned", fmt::format("{} in the last state ({} rotations, {} of rattlers, {} floppy); at most {} in "
+                                       "one state (README, Zero modes)",
+                                       pinned_rotation + pinned_rattler + pinned_floppy, pinned_rotation,
+                                       pinned_rattler, pinned_floppy, pinned));
+  if (!dropped.empty())
+    row("loose grains dropped", fmt::format("{}: {}{}", dropped.size(),
+                                           fmt::join(dropped.begin(), dropped.begin() + std::min<std::size_t>(dropped.size(), 20), ", "),
+                                           dropped.size() > 20 ? ", ..." : ""));
   if (std::isfinite(band_angle)) {
     row("band orientation", fmt::format("{:.1f} degrees from x", band_angle));
     row("band width", fmt::format("{:.3g} (twice the interquartile range across it)", band_width));
@@ -110,6 +117,7 @@ Summary describe(const assembly::Model& model, const scene::PathOptions& options
   s.method = std::move(method);
   s.grains = static_cast<int>(model.grains.size());
   s.pairs = static_cast<int>(model.pairs.size());
+  s.dropped = model.dropped;
   s.unknowns = model.dofs();
   s.free = model.free();
   s.colours = colours;

@@ -112,6 +112,8 @@ struct Solved {
   double load_displacement = 0;  // f . u: what lambda f works through
   double mu = NAN;          // eigenvalue of K_ff nearest zero, when it was computed
   std::vector<double> mode; // its eigenvector (free components, unit 2-norm)
+  std::vector<int> pinned;  // zero modes pinned there (unknowns) and why (assembly::PinCause)
+  std::vector<char> pin_causes;
 };
 
 inline int sign(double v) { return v > 0 ? 1 : v < 0 ? -1 : 0; }
@@ -214,7 +216,6 @@ class Tracer {
   Overload overload(const std::vector<double>& u, std::vector<Overload>* hits = nullptr,
                     double at_least = INFINITY) const;
   Solved locate_failure(const Solved& s0, const Tangent& t0, double ds, Solved s1);
-  Tangent remap(const Tangent& t, const std::vector<int>& old_free_dofs) const;
   bool settle(Solved& cur, Tangent& t0, std::string& why);
   bool descend(Point& x, int& iterations, std::vector<double>& history);
 
@@ -256,7 +257,10 @@ class Tracer {
   std::array<int, refactor_kinds> reasons_{};
   bool factored_ = false;
   bool direct_only_ = false;  // set while a critical point is located (critical.cpp)
-  int factor_contacts_ = 0, factor_version_ = 0, model_version_ = 0;
+  int factor_contacts_ = 0, factor_version_ = 0, model_version_ = 0, factor_pins_ = 0;
+  // Zero modes: the pins of the state a Riks step starts from, and whether an evaluation since had others.
+  const std::vector<int>* pin_reference_ = nullptr;
+  bool pins_moved_ = false;
   // border(): -P^-1 dr/dlambda on factorisation number border_factor_ (of factor_count_ so far),
   // dr/dlambda as it was at the factorisation (evaluation number factor_evaluation_).
   std::vector<double> border_, factor_rl_;

@@ -34,6 +34,10 @@ struct Step {
   std::vector<int> broken;                  // pairs that failed into this state (event = failure)
   std::vector<std::string> criteria;        // for each: "stretch", "slide", "bend" or "energy"
   std::vector<double> u;                    // all 3n unknowns: (ux, uy, rotation) per grain
+  // Zero modes pinned in this state (README, "Zero modes"): unknowns, ascending, and why each
+  // (assembly::PinCause: 0 rotation, 1 rattler, 2 floppy).
+  std::vector<int> pinned;
+  std::vector<char> pin_causes;
   double energy() const { return stretch + bend + slide + contact; }
 };
 
@@ -74,10 +78,11 @@ struct PathState {
   std::vector<double> tangent;  // its tangent (or the new branch's direction), free components
   std::vector<double> mode;     // warm start of the inverse iteration
   std::vector<char> active;     // per pair: not failed
-  std::vector<int> prescribed_dofs;  // the free/prescribed split after pinning
+  std::vector<int> prescribed_dofs;  // the free/prescribed split (the scene's)
   std::vector<double> ubar, u0;
   double psi2 = 0, s0 = 0;      // the arc-length norm
-  int steps = 0, iterations = 0, cutbacks = 0, pinned = 0;
+  int steps = 0, iterations = 0, cutbacks = 0, pinned = 0;  // pinned: the most components pinned in one state
+  std::vector<int> pins;        // the components pinned at u (a check on resuming: the same model gives the same)
   std::vector<CriticalPoint> critical;
   std::vector<Break> broken;
   std::vector<int> contact_pattern;  // contact pairs K_ff's pattern holds (Assembler::pattern_contacts)
@@ -115,7 +120,10 @@ struct Summary {
   // At each simple bifurcation: the state to start its new branch from (tangent = its direction;
   // flip it for the other half). `diagram` traces them.
   std::vector<PathState> branch_points;
-  int pinned = 0;             // components pinned to hold clusters cut loose by failure
+  // Zero modes (README, "Zero modes"): components pinned in the last state, by cause, and the most
+  // pinned in one state along the path.
+  int pinned_rotation = 0, pinned_rattler = 0, pinned_floppy = 0, pinned = 0;
+  std::vector<int> dropped;   // [grains] loose = "drop": the grains removed (ids of the generated packing)
   // Where the failures lie (reference midpoints of the broken pairs): the principal direction, in
   // degrees from x in (-90, 90], and the width: twice the interquartile range across it (the width
   // of a uniform band).

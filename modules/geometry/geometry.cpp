@@ -12,6 +12,7 @@ module;
 #include <fstream>
 #include <numeric>
 #include <optional>
+#include <stdexcept>
 #include <ranges>
 #include <string>
 #include <string_view>
@@ -91,6 +92,7 @@ std::vector<Grain> build_lattice(const scene::GrainsOptions& o) {
 }  // namespace
 
 std::vector<Grain> build_grains(const scene::GrainsOptions& options) {
+  if (options.lattice == scene::Lattice::jammed) throw std::logic_error("lattice = \"jammed\" is made by lagrain.packing");
   return options.lattice == scene::Lattice::file ? read_packing(options.file) : build_lattice(options);
 }
 

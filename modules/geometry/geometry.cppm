@@ -17,7 +17,7 @@ struct Pair {
   int i = 0, j = 0;                       // i < j
 };
 
-// Grains of the lattice (ids j*nx+i) or of the packing file (ids in row order).
+// Grains of the lattice (ids j*nx+i), of the packing file (ids in row order); lattice = "jammed" is lagrain.packing's.
 // Throws scene::SceneError naming the file and row on a bad packing file.
 std::vector<Grain> build_grains(const scene::GrainsOptions& options);
 

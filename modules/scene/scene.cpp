@@ -39,7 +39,9 @@ namespace fs = std::filesystem;
 using namespace reader;
 
 constexpr Choice<Lattice> lattices[] = {
-    {"square", Lattice::square}, {"hexagonal", Lattice::hexagonal}, {"file", Lattice::file}};
+    {"square", Lattice::square}, {"hexagonal", Lattice::hexagonal}, {"file", Lattice::file},
+    {"jammed", Lattice::jammed}};
+constexpr Choice<Loose> loose_choices[] = {{"pin", Loose::pin}, {"drop", Loose::drop}, {"refuse", Loose::refuse}};
 constexpr Choice<SelectKind> select_kinds[] = {
     {"bottom", SelectKind::bottom}, {"top", SelectKind::top}, {"left", SelectKind::left},
     {"right", SelectKind::right},   {"all", SelectKind::all}, {"ids", SelectKind::ids},
@@ -69,12 +71,15 @@ fs::path resolve_packing(const Value& v, const fs::path& scene_file) {
 }
 
 GrainsOptions read_grains(const Table& t, const fs::path& scene_file) {
-  t.allow({"lattice", "nx", "ny", "radius", "file", "contact_tolerance"});
+  t.allow({"lattice", "nx", "ny", "radius", "file", "contact_tolerance", "count", "size_ratio", "aspect", "seed",
+           "loose"});
   GrainsOptions g;
   t.read("lattice", g.lattice, lattices);
-  const bool from_file = g.lattice == Lattice::file;
+  const bool from_file = g.lattice == Lattice::file, jammed = g.lattice == Lattice::jammed;
   const std::string context = fmt::format("lattice = \"{}\"", name_of(lattices, g.lattice));
-  for (std::string_view key : {"nx", "ny", "radius"}) t.forbid(key, from_file, context);
+  for (std::string_view key : {"nx", "ny"}) t.forbid(key, from_file || jammed, context);
+  t.forbid("radius", from_file, context);
+  for (std::string_view key : {"count", "size_ratio", "aspect", "seed"}) t.forbid(key, !jammed, context);
   t.forbid("file", !from_file, context);
   if (from_file) g.file = resolve_packing(t.require("file", context), scene_file);
   t.read("nx", g.nx, at_least(1));
@@ -86,11 +91,22 @@ GrainsOptions read_grains(const Table& t, const fs::path& scene_file) {
         .fail(fmt::format("grains.nx * grains.ny = {} * {} = {:.0f} grains, more than the {:.0f} a lattice may have",
                           g.nx, g.ny, n, max_lattice));
   t.read("radius", g.radius, above(0));
+  if (jammed) {
+    const Value count = t.require("count", context);
+    g.count = static_cast<int>(count.integer(between(2, max_lattice)));
+    t.read("size_ratio", g.size_ratio, between(1, 10));
+    t.read("aspect", g.aspect, between(0.01, 100));
+    t.read("seed", g.seed, at_least(0));
+  }
   // The lattice's extent must stay a (modest) double, or centres and their differences overflow.
-  if (!(2 * g.radius * (std::max(g.nx, g.ny) + 1.0) <= 1e150))
-    t.get("radius") ? t.get("radius")->fail(fmt::format("makes the lattice span beyond 1e150 with nx = {}, ny = {}", g.nx, g.ny))
+  const double extent = jammed ? 4 * g.radius * g.size_ratio * std::sqrt(g.count * std::max(g.aspect, 1 / g.aspect))
+                               : 2 * g.radius * (std::max(g.nx, g.ny) + 1.0);
+  if (!(extent <= 1e150))
+    t.get("radius") ? t.get("radius")->fail(jammed ? fmt::format("makes the packing span beyond 1e150 with count = {}", g.count)
+                                                   : fmt::format("makes the lattice span beyond 1e150 with nx = {}, ny = {}", g.nx, g.ny))
                     : t.fail("the lattice spans beyond 1e150");
   t.read("contact_tolerance", g.contact_tolerance, between(0, 1, false, true));
+  t.read("loose", g.loose, loose_choices);
   return g;
 }
 

@@ -22,15 +22,28 @@ class SceneError : public std::runtime_error {
   using std::runtime_error::runtime_error;
 };
 
-enum class Lattice { square, hexagonal, file };
+enum class Lattice { square, hexagonal, file, jammed };
+
+// Grains that no interaction joins to the rest and nothing prescribes (rattlers, floating pieces).
+enum class Loose {
+  pin,     // kept; what no bond or contact holds is pinned until something does (README, Zero modes)
+  drop,    // removed from the model (listed in the summary)
+  refuse,  // the scene is an error
+};
 
 struct GrainsOptions {
   Lattice lattice = Lattice::square;
   int nx = 10;                      // grains per row
   int ny = 1;                       // rows
-  double radius = 0.5;              // touching grains: spacing 2*radius
+  double radius = 0.5;              // touching grains: spacing 2*radius; jammed: the small grains' radius
   std::filesystem::path file;       // lattice = "file": absolute (resolved against the scene's folder)
   double contact_tolerance = 1e-6;  // relative gap still counted as an interaction
+  // lattice = "jammed": a bidisperse packing made at its jamming point between four walls.
+  int count = 0;                    // grains (required)
+  double size_ratio = 1.4;          // large / small radius, half the grains large (the standard 2D glass former)
+  double aspect = 1.0;              // width / height of the box
+  std::uint64_t seed = 1;           // of the random initial positions
+  Loose loose = Loose::pin;
 };
 
 struct Scatter {
