@@ -1,8 +1,6 @@
 // lagrain.linalg's sparse solver: CHOLMOD (supernodal LL^T, simplicial LDL^T), Eigen's LDL^T and
 // MUMPS (mumps.cpp) behind SparseSolver's pimpl, so no importer of lagrain.linalg sees their types.
 module;
-#include <cstdlib>
-#include <cstdio>
 #include <cholmod.h>
 #include <omp.h>
 #include <Eigen/SparseCholesky>
@@ -266,9 +264,6 @@ struct SparseSolver::Impl {
     stats.factorize_seconds += seconds_since(t1);
     ++stats.factorizations;
     stats.factor_nonzeros = common.lnz;
-    if (std::getenv("LAGRAIN_DEBUG_FACTOR"))
-      std::fprintf(stderr, "ldlt n %d nnzA %zu lnz %.0f ordering %d %.3f s\n", A.n, A.values.size(), common.lnz,
-                   ldlt->ordering, seconds_since(t1));
     stats.used = "simplicial LDL^T";
     active = ldlt;
     const int* Lp = static_cast<const int*>(ldlt->p);
