@@ -21,6 +21,7 @@ import lagrain.energies;
 import lagrain.assembly;
 import lagrain.linalg;
 import lagrain.continuation;
+import lagrain.render;
 
 export namespace lagrain::testing {
 
@@ -104,6 +105,48 @@ max_steps = 2000
 [render]
 frames = false
 )";
+
+// What is wrong with a chart's legend, "" if nothing: a plotted point inside the legend box, or a
+// segment of a line series through it (sampled every half pixel along the segment: an independent
+// check of the layout's own clipping), or a legend entry outside the box.
+inline std::string legend_fault(const render::Chart& chart, const render::ChartLayout& l) {
+  if (l.legend.empty()) return "no legend";
+  auto in_legend = [&](render::Point p) {
+    return p[0] >= l.legend.x0 && p[0] <= l.legend.x1 && p[1] >= l.legend.y0 && p[1] <= l.legend.y1;
+  };
+  for (std::size_t s = 0; s < l.runs.size(); ++s)
+    for (const render::Polyline& run : l.runs[s])
+      for (std::size_t i = 0; i < run.size(); ++i) {
+        const std::string where = "series " + std::to_string(s) + " point " + std::to_string(i);
+        if (in_legend(run[i])) return where + " is inside the legend";
+        if (!chart.series[s].lines || i == 0) continue;
+        const double length = std::hypot(run[i][0] - run[i - 1][0], run[i][1] - run[i - 1][1]);
+        for (double t = 0; t <= 1; t += 0.5 / std::max(1.0, length))
+          if (in_legend({run[i - 1][0] + t * (run[i][0] - run[i - 1][0]), run[i - 1][1] + t * (run[i][1] - run[i - 1][1])}))
+            return "the segment to " + where + " crosses the legend";
+      }
+  for (const render::TextBox& t : l.texts)
+    if (t.role == render::TextRole::legend && !(t.box.x0 >= l.legend.x0 && t.box.x1 <= l.legend.x1))
+      return "legend entry '" + t.text + "' sticks out of the legend";
+  return "";
+}
+
+// What is wrong with a chart's texts, "" if nothing: one outside the image (or the plot or the
+// legend outside it), or two that are not legend entries overlapping.
+inline std::string text_fault(const render::ChartLayout& l) {
+  auto inside = [&](const render::Rect& r) { return r.x0 >= 0 && r.y0 >= 0 && r.x1 <= l.width && r.y1 <= l.height; };
+  auto overlap = [](const render::Rect& a, const render::Rect& b) { return a.x0 < b.x1 && b.x0 < a.x1 && a.y0 < b.y1 && b.y0 < a.y1; };
+  if (!inside(l.plot)) return "the plot is not inside the image";
+  if (!l.legend.empty() && !inside(l.legend)) return "the legend is not inside the image";
+  for (std::size_t i = 0; i < l.texts.size(); ++i) {
+    if (!inside(l.texts[i].box)) return "'" + l.texts[i].text + "' is not inside the image";
+    if (l.texts[i].role == render::TextRole::legend) continue;
+    for (std::size_t j = i + 1; j < l.texts.size(); ++j)
+      if (l.texts[j].role != render::TextRole::legend && overlap(l.texts[i].box, l.texts[j].box))
+        return "'" + l.texts[i].text + "' overlaps '" + l.texts[j].text + "'";
+  }
+  return "";
+}
 
 // A scratch folder of this test process: concurrent test processes (ctest -j, two checkouts on one
 // machine) never share one.

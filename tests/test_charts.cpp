@@ -25,28 +25,7 @@ std::string bytes(const fs::path& file) {
   return {std::istreambuf_iterator<char>(in), {}};
 }
 
-bool inside(const Rect& r, double w, double h) { return r.x0 >= 0 && r.y0 >= 0 && r.x1 <= w && r.y1 <= h; }
-
 bool overlaps(const Rect& a, const Rect& b) { return a.x0 < b.x1 && b.x0 < a.x1 && a.y0 < b.y1 && b.y0 < a.y1; }
-
-// No plotted point inside the legend box, and no segment of a line series through it (sampled
-// every half pixel along the segment: an independent check of the layout's own clipping).
-void check_legend_clear(const Chart& chart, const ChartLayout& l) {
-  REQUIRE(!l.legend.empty());
-  auto in_legend = [&](Point p) {
-    return p[0] >= l.legend.x0 && p[0] <= l.legend.x1 && p[1] >= l.legend.y0 && p[1] <= l.legend.y1;
-  };
-  for (std::size_t s = 0; s < l.runs.size(); ++s)
-    for (const Polyline& run : l.runs[s])
-      for (std::size_t i = 0; i < run.size(); ++i) {
-        INFO("series " << s << " point " << i << " at " << run[i][0] << ", " << run[i][1]);
-        CHECK(!in_legend(run[i]));
-        if (!chart.series[s].lines || i == 0) continue;
-        const double length = std::hypot(run[i][0] - run[i - 1][0], run[i][1] - run[i - 1][1]);
-        for (double t = 0; t <= 1; t += 0.5 / std::max(1.0, length))
-          CHECK(!in_legend({run[i - 1][0] + t * (run[i][0] - run[i - 1][0]), run[i - 1][1] + t * (run[i][1] - run[i - 1][1])}));
-      }
-}
 
 // Points everywhere in the four corners and along the top: no corner is free.
 Chart crowded_chart() {
@@ -90,10 +69,7 @@ int shell(const std::string& command) {
 TEST_CASE("ChartLegendCoversNoPlottedPoint", "[charts]") {
   for (const Chart& chart : {falling_chart(), crowded_chart()}) {
     INFO(chart.title);
-    const ChartLayout l = chart_layout(chart, 1280, 720);
-    check_legend_clear(chart, l);
-    for (const TextBox& t : l.texts)
-      if (t.role == TextRole::legend) CHECK((t.box.x0 >= l.legend.x0 && t.box.x1 <= l.legend.x1));
+    CHECK(lagrain::testing::legend_fault(chart, chart_layout(chart, 1280, 720)) == "");
   }
   // The zig-zag leaves no free place inside: the legend goes beside the plot.
   const ChartLayout crowded = chart_layout(crowded_chart(), 1280, 720);
@@ -108,22 +84,15 @@ TEST_CASE("ChartTextIsInsideTheImageAndTitlesFit", "[charts]") {
     const ChartLayout l = chart_layout(chart, w, h);
     INFO(w << "x" << h);
     int title_lines = 0;
-    std::vector<Rect> boxes;
-    for (const TextBox& t : l.texts) {
-      INFO(t.text);
-      CHECK(inside(t.box, w, h));
+    for (const TextBox& t : l.texts)
       if (t.role == TextRole::title) {
         ++title_lines;
         CHECK(!overlaps(t.box, l.plot));
       }
-      if (t.role != TextRole::legend) boxes.push_back(t.box);
-    }
     // Too long for one line below 1000 px: shrunk, then wrapped, each line within the image.
     CHECK(title_lines >= (w < 1000 ? 2 : 1));
-    for (std::size_t i = 0; i < boxes.size(); ++i)
-      for (std::size_t j = i + 1; j < boxes.size(); ++j) CHECK(!overlaps(boxes[i], boxes[j]));
-    CHECK(inside(l.plot, w, h));
-    CHECK(inside(l.legend, w, h));
+    CHECK(lagrain::testing::text_fault(l) == "");
+    CHECK(!l.legend.empty());
   }
   Chart short_title = falling_chart();
   short_title.title = "short";
@@ -203,4 +172,29 @@ TEST_CASE("AnEventSqueezedAgainstTheLeftEdgePutsXOnALogAxis", "[charts]") {
   Chart negative = euler(5e-8);
   negative.series[0].x.push_back(-0.5), negative.series[0].y.push_back(0);
   CHECK(!chart_layout(negative, 1280, 720).log_x);  // a log axis could not show it
+}
+
+TEST_CASE("FigurePanelsSitSideBySideEachLaidOutInItsOwnShare", "[charts]") {
+  const Figure figure{{crowded_chart(), falling_chart()}, {3, 2}};
+  const FigureLayout f = figure_layout(figure, 1280, 720);
+  REQUIRE(f.panels.size() == 2);
+  CHECK(f.panels[0].x0 == 0);
+  CHECK(f.panels[0].x1 == f.panels[1].x0);  // adjacent, whole pixels
+  CHECK(f.panels[1].x1 == 1280);
+  CHECK(f.panels[0].x1 == 768);             // 3 : 2
+  for (std::size_t k = 0; k < 2; ++k) {
+    INFO("panel " << k);
+    CHECK(f.charts[k].width == f.panels[k].x1 - f.panels[k].x0);
+    CHECK(lagrain::testing::text_fault(f.charts[k]) == "");
+    CHECK(lagrain::testing::legend_fault(figure.panels[k], f.charts[k]) == "");
+  }
+  // The second panel's title is drawn in its own place: ink there, right of the first panel.
+  const Image image = draw_figure(figure, 1280, 720);
+  const Rect t = f.charts[1].texts.front().box;
+  REQUIRE(f.charts[1].texts.front().role == TextRole::title);
+  int dark = 0;
+  for (int y = int(t.y0); y < int(t.y1); ++y)
+    for (int x = int(f.panels[1].x0 + t.x0); x < int(f.panels[1].x0 + t.x1); ++x) dark += image.rgb[(std::size_t(y) * 1280 + x) * 3] < 80;
+  CHECK(dark > 50);
+  CHECK_THROWS(figure_layout(Figure{{falling_chart()}, {1, 2}}, 640, 400));
 }

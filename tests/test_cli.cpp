@@ -195,6 +195,13 @@ TEST_CASE("RefusedBadCommandLineInOneLine") {
   expect_refused({.scene = good_scene, .names = {"--out"}, .args = "run scene.toml --no-frames"});
 }
 
+TEST_CASE("DiagramRefusesAnUnknownMeasureInOneLineNamingIt") {
+  expect_refused({.scene = good_scene, .names = {"--measure", "'pressure'", "amplitude, load_displacement or grain:ID:x|y|rotation"},
+                  .args = "diagram scene.toml --out out --no-frames --measure pressure"});
+  expect_refused({.scene = good_scene, .names = {"--measure", "'grain:12:y'", "no grain 12", "0..11"},
+                  .args = "diagram scene.toml --out out --no-frames --measure grain:12:y"});
+}
+
 TEST_CASE("RefusedValueWithANewlineInOneLine") {
   // The scene module quotes a bad string value as it is, newline included (modules/scene/scene.cpp).
   expect_refused({.scene = good_scene + "method = \"ri\\nks\"\n", .names = {"key 'path.method'"}});

@@ -1,6 +1,7 @@
 // `lagrain diagram` on a perfect Euler column: the trivial path and both buckled halves, which
 // must come out as mirror images; every written state of every branch an equilibrium whose
-// inertia a dense eigen-solve confirms.
+// inertia a dense eigen-solve confirms; points.csv's amplitude that tells the branches apart, and
+// the chart drawn with it.
 #include <catch2/catch.hpp>
 #include <algorithm>
 #include <cmath>
@@ -14,6 +15,7 @@ import lagrain.assembly;
 import lagrain.linalg;
 import lagrain.output;
 import lagrain.app;
+import lagrain.render;
 import lagrain.testing;
 
 using namespace lagrain;
@@ -110,6 +112,49 @@ double mirror_departure(const std::vector<Written>& a, const std::vector<Written
   return worst;
 }
 
+// points.csv's amplitude per branch; its rows are those of the branches' path.csv, in order.
+std::vector<std::vector<double>> amplitudes(const fs::path& out, const std::vector<std::vector<std::string>>& table) {
+  std::ifstream in(out / "points.csv");
+  std::string header;
+  std::getline(in, header);
+  REQUIRE(header == "branch,step,lambda,load_displacement,amplitude,negative_eigenvalues");
+  std::vector<std::vector<double>> a(table.size());
+  const auto points = rows(out / "points.csv");
+  std::size_t at = 0;
+  for (std::size_t b = 0; b < table.size(); ++b)
+    for (const auto& r : rows(out / table[b][8] / "path.csv")) {
+      REQUIRE(at < points.size());
+      const auto& p = points[at++];
+      REQUIRE(p.size() == 6);
+      REQUIRE((p[0] == table[b][0] && p[1] == r[0] && p[2] == r[1] && p[5] == r[9]));  // branch, step, lambda, inertia
+      a[b].push_back(std::stod(p[4]));
+    }
+  REQUIRE(at == points.size());
+  return a;
+}
+
+// The amplitude tells the branches apart: 0 on the symmetric primary (to 1e-6 of its largest
+// value), of opposite signs on the two halves (the "+1" half positive) wherever it is not 0.
+void require_amplitudes_separate(const std::vector<std::vector<double>>& a) {
+  double largest = 0, primary = 0;
+  for (const auto& branch : a)
+    for (double v : branch) largest = std::max(largest, std::abs(v));
+  for (double v : a[0]) primary = std::max(primary, std::abs(v));
+  INFO("largest |amplitude| " << largest << ", on the primary " << primary);
+  REQUIRE(largest > 0);
+  REQUIRE(primary <= 1e-6 * largest);
+  REQUIRE(a[1].size() == a[2].size());
+  int apart = 0;
+  for (std::size_t k = 0; k < a[1].size(); ++k) {
+    INFO("step " << k << ": " << a[1][k] << " and " << a[2][k]);
+    if (std::max(std::abs(a[1][k]), std::abs(a[2][k])) <= 1e-6 * largest) continue;  // the branch point
+    REQUIRE(a[1][k] > 0);
+    REQUIRE(a[2][k] < 0);
+    ++apart;
+  }
+  REQUIRE(apart >= static_cast<int>(a[1].size()) - 2);  // all but where they leave and rejoin
+}
+
 }  // namespace
 
 TEST_CASE("TheEulerColumnsDiagramHasBothBuckledHalvesAsMirrorImages") {
@@ -135,6 +180,7 @@ TEST_CASE("TheEulerColumnsDiagramHasBothBuckledHalvesAsMirrorImages") {
   const double worst = mirror_departure(plus, minus, false);
   INFO("largest departure from the mirror image " << worst << ", final sway " << plus.back().state.x[top]);
   REQUIRE(worst <= 1e-6 * std::abs(plus.back().state.x[top]));
+  require_amplitudes_separate(amplitudes(out, table));
 
   require_true_states(m, out, table);
 }
@@ -143,10 +189,47 @@ TEST_CASE("TheDeepArchsDiagramHasBothAsymmetricHalvesRejoiningItsSymmetricPath")
   testing::TempDir dir;
   const fs::path scene = fs::path(LAGRAIN_SOURCE_DIR) / "gallery" / "arch-deep.toml";
   const auto out = dir.path / "diagram";
-  REQUIRE(app::diagram(scene.string(), out.string(), {.frames = false, .quiet = true}) == 0);
+  render::Figure figure;
+  REQUIRE(app::diagram(scene.string(), out.string(), {.frames = false, .quiet = true, .figure = &figure}) == 0);
   const auto table = rows(out / "diagram.csv");
   REQUIRE(table.size() == 3);
   REQUIRE(table[0][7] == "reached lambda_end");
+  require_amplitudes_separate(amplitudes(out, table));
+
+  // The chart: lambda against the amplitude, every branch in the legend with where it starts and
+  // how it ends, the legend over no data and every text inside; beside it lambda against f.u.
+  REQUIRE(figure.panels.size() == 2);
+  REQUIRE(figure.panels[0].xlabel.starts_with("amplitude"));
+  REQUIRE(figure.panels[1].xlabel == "load displacement f.u");
+  const auto layout = render::figure_layout(figure, 1280, 720);
+  for (std::size_t k = 0; k < 2; ++k) {
+    INFO("panel " << k);
+    CHECK(testing::text_fault(layout.charts[k]) == "");
+    if (!layout.charts[k].legend.empty()) CHECK(testing::legend_fault(figure.panels[k], layout.charts[k]) == "");
+  }
+  REQUIRE(!layout.charts[0].legend.empty());
+  std::vector<std::string> legend;
+  for (const auto& t : layout.charts[0].texts)
+    if (t.role == render::TextRole::legend) legend.push_back(t.text);
+  for (const auto& r : table) {  // its start and its end as diagram.csv has them
+    const std::string start = r[1] == "-1" ? "primary" : (r[4] == "1" ? "+" : "-") + std::string(" from ") + r[1] + " at step " + r[2];
+    const std::string end = r[7] == "reached lambda_end" ? r[7] : "rejoined 0 at step " + r[7].substr(r[7].rfind(' ') + 1);
+    INFO("branch " << r[0] << ": " << start << ", " << end);
+    REQUIRE(r[7].starts_with(r[1] == "-1" ? "reached" : "rejoined branch 0 at its step "));
+    CHECK(std::find(legend.begin(), legend.end(), r[0] + ": " + start + ", " + end) != legend.end());
+  }
+  // The two halves visibly apart: their drawn points (their series' runs, stable or unstable)
+  // lie at least a tenth of the plot's width from each other somewhere.
+  auto drawn = [&](int b) {
+    std::vector<render::Point> p;
+    for (int part : {2 * b, 2 * b + 1})
+      for (const auto& run : layout.charts[0].runs[part]) p.insert(p.end(), run.begin(), run.end());
+    return p;
+  };
+  const auto one = drawn(1), two = drawn(2);
+  double widest = 0;
+  for (std::size_t k = 0; k < std::min(one.size(), two.size()); ++k) widest = std::max(widest, std::abs(one[k][0] - two[k][0]));
+  CHECK(widest > 0.1 * (layout.charts[0].plot.x1 - layout.charts[0].plot.x0));
   for (int b : {1, 2}) {
     REQUIRE(table[b][1] == "0");
     REQUIRE(table[b][7].starts_with("rejoined branch 0"));  // at the symmetric path's second bifurcation
@@ -178,5 +261,29 @@ TEST_CASE("DiagramRefusesBadInputWithExitStatus2AndWritesNothing") {
   newton.replace(newton.find("[path]\n"), 7, "[path]\nmethod = \"newton\"\n");
   const auto load_control = dir.write("newton.toml", newton);
   REQUIRE(app::diagram(load_control.string(), out.string(), {.quiet = true}) == 2);
+  for (const char* measure : {"pressure", "grain:21:x", "grain:0:z", "grain:-1:y", "grain:1x:y", "grain::x", "grain:0:x:y"})
+    REQUIRE(app::diagram(scene.string(), out.string(), {.quiet = true, .measure = measure}) == 2);
   REQUIRE(!fs::exists(out));
+}
+
+TEST_CASE("DiagramWithAGrainsMeasurePlotsItAndAddsItsColumnToPoints") {
+  testing::TempDir dir;
+  std::string short_column = kColumn;
+  short_column.replace(short_column.find("lambda_end = 0.2"), 16, "lambda_end = 0.05");
+  const auto scene = dir.write("column.toml", short_column);
+  const auto out = dir.path / "diagram";
+  render::Figure figure;
+  REQUIRE(app::diagram(scene.string(), out.string(), {.frames = false, .max_branches = 3, .quiet = true,
+                                                     .measure = "grain:20:x", .figure = &figure}) == 0);
+  const auto points = rows(out / "points.csv");
+  REQUIRE(testing::read(out / "points.csv").starts_with("branch,step,lambda,load_displacement,amplitude,negative_eigenvalues,grain:20:x\n"));
+  const auto table = rows(out / "diagram.csv");
+  std::size_t at = 0;
+  for (const auto& r : table)
+    for (const auto& w : branch(out / r[8])) {  // the top grain's sideways displacement, as its state has it
+      REQUIRE(points[at].size() == 7);
+      REQUIRE(std::abs(std::stod(points[at++][6]) - w.state.x[20]) <= 1e-12);
+    }
+  REQUIRE(figure.panels[0].xlabel == "grain 20: displacement x");
+  REQUIRE(figure.panels.size() == 2);  // prescribed motion: the reaction against lambda beside it
 }

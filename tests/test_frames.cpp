@@ -14,6 +14,7 @@
 #include <sstream>
 #include <string>
 #include <vector>
+#include <fmt/format.h>
 import lagrain.io;
 import lagrain.output;
 import lagrain.render;
@@ -251,6 +252,49 @@ TEST_CASE("TheGalleryCollectsEachScenesPicturesAndIsDeterministic") {
   REQUIRE(app::gallery(scenes.string(), work.string()) == 0);
   for (const auto& f : names(images)) again.push_back(bytes(images / f));
   CHECK(again == first);
+}
+
+TEST_CASE("TheGalleryDrawsTheWholeDiagramOfTheScenesItsListNames") {
+  unsetenv("DISPLAY");
+  const fs::path dir = fresh_dir("gallery-diagram");
+  const fs::path scenes = dir / "scenes", work = dir / "work";
+  fs::create_directories(scenes);
+  // A short Euler column: the straight path and its buckled branches, a few frames each.
+  write_file(scenes / "column.toml", R"(title = "column"
+[grains]
+nx = 1
+ny = 11
+[interactions]
+a = 1e5
+b = 1.0
+c = 1e5
+)" + lagrain::testing::clamped_bottom + R"([[constraint]]
+select = "top"
+uy = -3.0
+[path]
+lambda_end = 0.05
+step = 0.01
+[render]
+width = 320
+height = 200
+)");
+  write_file(scenes / "diagrams.txt", "# the scenes whose diagram is drawn\n  column  # a comment\n\n");
+  REQUIRE(app::gallery(scenes.string(), work.string()) == 0);
+  const fs::path images = scenes / "images", out = work / "column-diagram";
+  for (const char* format : {".png", ".svg", ".pdf"})
+    CHECK(bytes(images / (std::string("column-diagram") + format)) == bytes(out / (std::string("diagram") + format)));
+  // Each branch's animation, made by `diagram` beside diagram.png: every step of the branch, half size.
+  int branches = 0;
+  for (; fs::exists(out / fmt::format("branch-{:02d}", branches)); ++branches) {
+    const std::string anim = bytes(images / fmt::format("column-diagram-branch-{:02d}-anim.png", branches));
+    CHECK(anim == bytes(out / fmt::format("branch-{:02d}-anim.png", branches)));
+    CHECK(apng_frames(anim) == path_steps(out / fmt::format("branch-{:02d}", branches)).size());
+    CHECK(render::read_png(out / fmt::format("branch-{:02d}-anim.png", branches)).width == 160);
+  }
+  CHECK(branches >= 3);  // the straight path and both halves of its first branch at least
+
+  write_file(scenes / "diagrams.txt", "column\nabsent\n");  // a name without its scene fails the gallery
+  CHECK(app::gallery(scenes.string(), work.string()) == 1);
 }
 
 TEST_CASE("TheGalleryFailsIfAnySceneFailsOrThereIsNone") {

@@ -5,7 +5,7 @@
 //   lagrain gallery [--dir gallery] [--work out/gallery]   run every gallery scene, write gallery/images
 //   lagrain work-precision [--scene S] [--out DIR]    seconds against error of each method
 //   lagrain work-precision --sizes 20x10 100x100 [--peers scipy,yade] [--out DIR]   at sizes, with peers
-//   lagrain diagram SCENE.toml --out DIR [--no-frames] [--max-branches N]   the whole bifurcation diagram
+//   lagrain diagram SCENE.toml --out DIR [--no-frames] [--max-branches N] [--measure M]   the whole diagram
 //   lagrain sweep TEMPLATE --set KEY=V1,V2 ... --out DIR [--jobs N] [--resume] [--chart Y:X]
 //   lagrain fit SCENE --target CURVE.csv --params a,b,c --out DIR   constants fitted to a curve
 // Exit status: 0 path reached lambda_end; 1 the solve stopped early (converged steps kept);
@@ -84,6 +84,8 @@ int main(int argc, char** argv) {
   dia->add_flag("--no-frames", dia_no_frames, "do not render PNG frames");
   dia->add_option("--max-branches", dia_options.max_branches, "branches traced at most, the primary included")
       ->capture_default_str();
+  dia->add_option("--measure", dia_options.measure, "what diagram.png plots lambda against: amplitude (along the first "
+                  "bifurcation's critical mode), load_displacement or grain:ID:x|y|rotation")->capture_default_str();
   auto* sweep = cli.add_subcommand("sweep", "run a template scene over the cartesian product of parameter values");
   app::SweepOptions sweep_options;
   sweep->add_option("template", sweep_options.template_file, "template scene file (TOML)")->required();

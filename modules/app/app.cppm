@@ -1,6 +1,7 @@
 // lagrain.app — the commands behind the command line, callable from tests too: the last step of
 // the data flow, the only module that sees all the others.
 module;
+#include <array>
 #include <filesystem>
 #include <functional>
 #include <stdexcept>
@@ -11,6 +12,7 @@ import lagrain.scene;
 import lagrain.assembly;
 import lagrain.continuation;
 import lagrain.linalg;
+import lagrain.render;
 
 export namespace lagrain::app {
 
@@ -77,12 +79,15 @@ struct WorkPrecisionOptions {
 int work_precision_sizes(const WorkPrecisionOptions& options);
 
 // `lagrain diagram`: the primary path and, from every simple bifurcation met, both halves of the
-// new branch (recursively), each an ordinary run folder out_dir/branch-NN; out_dir/diagram.csv and
-// diagram.png. Returns 0, 1 if a branch failed (or a file could not be written), 2 for bad input.
+// new branch (recursively), each an ordinary run folder out_dir/branch-NN; out_dir/diagram.csv,
+// points.csv, diagram.png/.svg/.pdf (and branch-NN-anim.png with frames). Returns 0, 1 if a branch
+// failed (or a file could not be written), 2 for bad input.
 struct DiagramOptions {
   bool frames = true;    // --no-frames turns them off whatever the scene says
   int max_branches = 8;  // --max-branches: branches traced at most, the primary included
   bool quiet = false;    // no summary lines, no progress
+  std::string measure = "amplitude";  // --measure: amplitude, load_displacement or grain:ID:x|y|rotation
+  render::Figure* figure = nullptr;   // when set, receives the figure diagram.png is drawn from (tests)
 };
 int diagram(const std::string& scene_file, const std::string& out_dir, const DiagramOptions& options = {});
 
@@ -227,6 +232,30 @@ struct Snapshot {
 
 // `bench`'s last line: median seconds to draw (with readback) and to write a frame of about `grains` grains.
 void bench_frames(int grains, int width, int height, int repeats);
+
+// The path chart's projection of a step: reaction against lambda under prescribed motion (moves),
+// lambda against the load's displacement f.u under pure loads.
+using Projection = std::function<std::array<double, 2>(const Snapshot&)>;
+struct PathAxes {
+  bool moves = false;
+  std::string xlabel, ylabel;
+  Projection xy;
+};
+PathAxes path_axes(const assembly::Model& model);
+// A run's curves on a chart: each segment in the series of its far end's stability (stable, unstable),
+// the other series broken there (NaN); limit points and bifurcations as points.
+struct PathSeries {
+  render::Series stable, unstable, limits, bifurcations;
+};
+void add_path(const std::vector<Snapshot>& steps, const Projection& xy, PathSeries& series);
+
+// An animated PNG of a run's frames (at most 40, evenly spread, at half size; a third, then fewer
+// frames, when it would pass 1.5 MB); what it holds.
+struct Animation {
+  std::size_t frames = 0;
+  int factor = 0;  // downscaling
+};
+Animation write_animation(const std::vector<std::filesystem::path>& frames, const std::filesystem::path& file);
 
 // Frames (when asked), path.* and energy.* (PNG, SVG, PDF) of a run: camera and colour scale fixed over all steps.
 void draw_run(const std::filesystem::path& dir, const scene::Scene& scene, const assembly::Model& model,

@@ -1,12 +1,14 @@
 // `lagrain diagram`: the whole bifurcation diagram of a scene. The primary path, then from every
 // simple bifurcation met both halves of the new branch, recursively, each an ordinary run folder
-// under DIR; DIR/diagram.csv lists the branches and DIR/diagram.png draws them on one chart.
+// under DIR; DIR/diagram.csv lists the branches, DIR/points.csv every state with its solution
+// measures, and DIR/diagram.png draws them: lambda against a measure that tells the branches apart.
 module;
 #include <unistd.h>
 #include <algorithm>
 #include <array>
 #include <cmath>
 #include <cstdint>
+#include <charconv>
 #include <cstdio>
 #include <deque>
 #include <exception>
@@ -55,6 +57,7 @@ struct Traced {
   continuation::Summary summary;
   std::vector<Snapshot> steps;
   std::string end;
+  int rejoined = -1, rejoined_step = 0;  // the branch it came back to, and that branch's step
 };
 
 double distance(const std::vector<double>& a, const std::vector<double>& b) {
@@ -83,7 +86,6 @@ Traced trace_branch(const fs::path& dir, const scene::Scene& sc, const scene::Pa
                     std::vector<Point>& known, std::vector<Point>& arrivals, bool frames, bool tty) {
   output::RunWriter writer(dir, model, scene_text);
   Traced t;
-  bool rejoined = false;
   auto observer = [&](const continuation::Step& s) {
     writer.add(s);
     t.steps.push_back({s.step, s.lambda, s.reaction, s.load_displacement, s.stretch, s.bend, s.slide,
@@ -95,8 +97,8 @@ Traced trace_branch(const fs::path& dir, const scene::Scene& sc, const scene::Pa
     for (const auto& p : known)  // of another branch: one branch's close crossings are not a return
       if (p.branch != b.id && near(model, p, s.u, s.lambda)) {
         t.end = fmt::format("rejoined branch {} at its step {}", p.branch, p.step);
+        t.rejoined = p.branch, t.rejoined_step = p.step;
         arrivals.push_back({b.id, s.step, s.lambda, s.u, s.tangent});
-        rejoined = true;
         return false;
       }
     known.push_back({b.id, s.step, s.lambda, s.u, s.tangent});
@@ -104,7 +106,7 @@ Traced trace_branch(const fs::path& dir, const scene::Scene& sc, const scene::Pa
   };
   const auto save = [&](const continuation::PathState& c) { writer.checkpoint(c); };
   t.summary = continuation::trace(model, path, observer, save, b.primary ? nullptr : &b.seed);
-  if (rejoined) {  // the observer stopped it: summary.txt says why, as diagram.csv does
+  if (t.rejoined >= 0) {  // the observer stopped it: summary.txt says why, as diagram.csv does
     t.summary.termination = continuation::Termination::rejoined;
     t.summary.message = t.end + " (a bifurcation point another branch met; the diagram goes on from there)";
   }
@@ -112,7 +114,7 @@ Traced trace_branch(const fs::path& dir, const scene::Scene& sc, const scene::Pa
   writer.finish(t.summary);
   draw_run(dir, sc, model, t.steps, frames, false);
   writer.close();
-  if (!rejoined) t.end = continuation::termination_name(t.summary.termination);
+  if (t.rejoined < 0) t.end = continuation::termination_name(t.summary.termination);
   return t;
 }
 
@@ -133,40 +135,150 @@ constexpr std::array<std::array<std::uint8_t, 3>, 8> palette{{{31, 119, 180}, {2
                                                               {148, 103, 189}, {140, 86, 75}, {227, 119, 194},
                                                               {23, 190, 207}, {188, 189, 34}}};
 
-// All branches on one chart: one colour per branch, stable solid, unstable dashed, critical points marked.
-render::Chart diagram_chart(const scene::Scene& sc, const assembly::Model& m, const std::vector<Traced>& branches) {
-  const bool moves = std::any_of(m.ubar.begin(), m.ubar.end(), [](double v) { return v != 0.0; });
+// What the diagram plots lambda against (--measure).
+struct Measure {
+  enum class Kind { amplitude, load_displacement, grain } kind = Kind::amplitude;
+  int grain = 0, component = 0;  // Kind::grain: its id, and 0 x, 1 y, 2 rotation
+  std::string name;
+};
+
+constexpr const char* measures = "amplitude, load_displacement or grain:ID:x|y|rotation";
+constexpr std::array<const char*, 3> components{"x", "y", "rotation"};
+
+// --measure NAME against the model: throws InvalidInput naming the value.
+Measure parse_measure(const std::string& name, const assembly::Model& m) {
+  Measure out{Measure::Kind::amplitude, 0, 0, name};
+  if (name == "amplitude") return out;
+  out.kind = Measure::Kind::load_displacement;
+  if (name == "load_displacement") return out;
+  out.kind = Measure::Kind::grain;
+  const auto cells = split_cells(name, ':');
+  const auto component = cells.size() == 3 ? std::find(components.begin(), components.end(), cells[2]) : components.end();
+  const char* last = cells.size() == 3 ? cells[1].data() + cells[1].size() : nullptr;
+  if (cells.size() != 3 || cells[0] != "grain" || component == components.end() || cells[1].empty() ||
+      std::from_chars(cells[1].data(), last, out.grain).ptr != last)
+    throw InvalidInput(fmt::format("--measure: '{}' is not a measure ({})", name, measures));
+  if (out.grain < 0 || out.grain >= static_cast<int>(m.grains.size()))
+    throw InvalidInput(fmt::format("--measure: '{}': no grain {} (the scene's grains are 0..{})", name, out.grain,
+                                   m.grains.size() - 1));
+  out.component = static_cast<int>(component - components.begin());
+  return out;
+}
+
+// The amplitude's direction, weighted: w_f phi_f for the critical mode phi of the diagram's first
+// bifurcation, unit in the arc-length metric and signed so that the "+1" half leaves along it
+// (then amplitude = sum_f w_f phi_f u_f). Empty when the primary met no simple bifurcation.
+std::vector<double> weighted_mode(const assembly::Model& m, const std::vector<Traced>& traced) {
+  if (traced.empty() || traced[0].summary.branch_points.empty()) return {};
+  const continuation::PathState& bp = traced[0].summary.branch_points.front();
+  const std::vector<double> w = continuation::free_weights(m);
+  if (bp.mode.size() != w.size() || bp.tangent.size() != w.size()) return {};  // pinning changed the split
+  double norm = 0, along = 0;
+  for (std::size_t f = 0; f < w.size(); ++f) norm += w[f] * bp.mode[f] * bp.mode[f], along += w[f] * bp.mode[f] * bp.tangent[f];
+  if (!(norm > 0)) return {};
+  std::vector<double> wm(w.size());
+  for (std::size_t f = 0; f < w.size(); ++f) wm[f] = (along < 0 ? -1 : 1) * w[f] * bp.mode[f] / std::sqrt(norm);
+  return wm;
+}
+
+double amplitude(const assembly::Model& m, const std::vector<double>& wm, const std::vector<double>& u) {
+  double a = 0;
+  for (std::size_t f = 0; f < wm.size(); ++f) a += wm[f] * u[m.free_dofs[f]];
+  return a;
+}
+
+double measure_of(const assembly::Model& m, const Measure& measure, const std::vector<double>& wm, const Snapshot& s) {
+  switch (measure.kind) {
+    case Measure::Kind::amplitude: return amplitude(m, wm, s.u);
+    case Measure::Kind::load_displacement: return s.load_displacement;
+    default: return s.u[3 * measure.grain + measure.component];
+  }
+}
+
+// DIR/points.csv: one row per state of every branch; a grain's measure adds its own last column.
+std::string points_csv(const assembly::Model& m, const Measure& measure, const std::vector<double>& wm,
+                       const std::vector<Traced>& traced) {
+  const bool grain = measure.kind == Measure::Kind::grain;
+  std::string csv = "branch,step,lambda,load_displacement,amplitude,negative_eigenvalues" + (grain ? "," + measure.name : "") + "\n";
+  for (std::size_t b = 0; b < traced.size(); ++b)
+    for (const Snapshot& s : traced[b].steps) {
+      csv += fmt::format("{},{},{},{},{},{}", b, s.step, output::number(s.lambda), output::number(s.load_displacement),
+                         wm.empty() ? "" : output::number(amplitude(m, wm, s.u)), s.negative_eigenvalues);
+      csv += grain ? "," + output::number(measure_of(m, measure, wm, s)) + "\n" : "\n";
+    }
+  return csv;
+}
+
+// Where a branch starts and how it ends, for its legend entry (short: the legend must find room).
+std::string branch_label(const Branch& b, const Traced& t) {
+  const std::string end = t.rejoined >= 0 ? fmt::format("rejoined {} at step {}", t.rejoined, t.rejoined_step) : t.end;
+  if (b.primary) return fmt::format("0: primary, {}", end);
+  return fmt::format("{}: {} from {} at step {}, {}", b.id, b.direction > 0 ? "+" : "-", b.parent, b.from_step, end);
+}
+
+// One panel: every branch at xy, one colour each, stable solid, unstable dashed, critical points
+// marked; with a legend (each branch's start and end, the line styles, the marks) or without.
+render::Chart panel(const std::vector<Branch>& done, const std::vector<Traced>& traced, const Projection& xy, bool legend) {
   render::Chart c;
-  c.title = (sc.title.empty() ? std::string("bifurcation diagram") : sc.title) + ": all branches";
-  c.xlabel = moves ? "lambda" : "load displacement f.u";
-  c.ylabel = moves ? "reaction R" : "lambda";
   render::Series limits{"limit point", {}, {}, {214, 39, 40}, false, false, true};
   render::Series bifs{"bifurcation", {}, {}, {0, 0, 0}, false, false, true};
-  const double nan = std::numeric_limits<double>::quiet_NaN();
-  for (std::size_t b = 0; b < branches.size(); ++b) {
+  for (std::size_t b = 0; b < traced.size(); ++b) {
     const auto colour = palette[b % palette.size()];
-    render::Series stable{fmt::format("branch {}", b), {}, {}, colour}, unstable{"", {}, {}, colour, true};
-    const auto& steps = branches[b].steps;
-    for (std::size_t k = 0; k < steps.size(); ++k) {
-      const auto& s = steps[k];
-      const double x = moves ? s.lambda : s.load_displacement, y = moves ? s.reaction : s.lambda;
-      const bool is_stable = s.negative_eigenvalues == 0;
-      if (k > 0 && (steps[k - 1].negative_eigenvalues == 0) != is_stable) {  // a segment joins its far end's part
-        const auto& p = steps[k - 1];
-        (is_stable ? stable : unstable).x.push_back(moves ? p.lambda : p.load_displacement);
-        (is_stable ? stable : unstable).y.push_back(moves ? p.reaction : p.lambda);
-      }
-      (is_stable ? stable : unstable).x.push_back(x), (is_stable ? stable : unstable).y.push_back(y);
-      (is_stable ? unstable : stable).x.push_back(nan), (is_stable ? unstable : stable).y.push_back(nan);
-      if (s.event == continuation::Event::limit) limits.x.push_back(x), limits.y.push_back(y);
-      if (s.event == continuation::Event::bifurcation) bifs.x.push_back(x), bifs.y.push_back(y);
-    }
-    c.series.push_back(stable);
-    c.series.push_back(unstable);
+    PathSeries p{{"", {}, {}, colour}, {"", {}, {}, colour, true}, {}, {}};
+    add_path(traced[b].steps, xy, p);
+    const auto drawn = [](const render::Series& s) { return std::count_if(s.x.begin(), s.x.end(), [](double v) { return std::isfinite(v); }); };
+    if (legend)  // its sample drawn as most of it is
+      (drawn(p.stable) >= drawn(p.unstable) ? p.stable : p.unstable).name = branch_label(done[b], traced[b]);
+    c.series.push_back(p.stable);
+    c.series.push_back(p.unstable);
+    limits.x.insert(limits.x.end(), p.limits.x.begin(), p.limits.x.end());
+    limits.y.insert(limits.y.end(), p.limits.y.begin(), p.limits.y.end());
+    bifs.x.insert(bifs.x.end(), p.bifurcations.x.begin(), p.bifurcations.x.end());
+    bifs.y.insert(bifs.y.end(), p.bifurcations.y.begin(), p.bifurcations.y.end());
   }
+  if (legend)  // legend entries only: the line styles
+    for (const bool dashed : {false, true})
+      c.series.push_back({dashed ? "unstable" : "stable", {}, {}, {90, 90, 90}, dashed});
   for (auto* s : {&limits, &bifs})
-    if (!s->x.empty()) c.series.push_back(*s);
+    if (!s->x.empty()) {
+      if (!legend) s->name.clear();
+      c.series.push_back(*s);
+    }
   return c;
+}
+
+// diagram.png: lambda against the measure, with the branches' legend; beside it the path chart's
+// projection (lambda against f.u, or the reaction against lambda), where folds show, unless the
+// measure is that projection already. Without a mode (no bifurcation) the amplitude is no measure:
+// the path chart's projection alone.
+render::Figure diagram_figure(const scene::Scene& sc, const assembly::Model& m, const std::vector<Branch>& done,
+                              const std::vector<Traced>& traced, const Measure& measure, const std::vector<double>& wm) {
+  const std::string title = sc.title.empty() ? std::string("bifurcation diagram") : sc.title;
+  const PathAxes axes = path_axes(m);
+  render::Figure f;
+  const bool measured = measure.kind != Measure::Kind::amplitude || !wm.empty();
+  if (measured) {
+    render::Chart c = panel(done, traced, [&](const Snapshot& s) { return std::array{measure_of(m, measure, wm, s), s.lambda}; }, true);
+    c.title = title + ": bifurcation diagram";
+    c.ylabel = "lambda";
+    c.xlabel = measure.kind == Measure::Kind::amplitude
+                   ? fmt::format("amplitude along the critical mode at lambda = {:.4g}",
+                                 traced[0].summary.branch_points.front().lambda)
+               : measure.kind == Measure::Kind::load_displacement
+                   ? "load displacement f.u"
+                   : fmt::format("grain {}: {}", measure.grain, measure.component == 2 ? "rotation" : std::string("displacement ") + components[measure.component]);
+    f.panels.push_back(c);
+  }
+  if (!measured || measure.kind != Measure::Kind::load_displacement || axes.moves) {
+    render::Chart c = panel(done, traced, axes.xy, !measured);
+    c.title = measured ? axes.ylabel + " against " + axes.xlabel : title + ": bifurcation diagram";
+    c.xlabel = axes.xlabel;
+    c.ylabel = axes.ylabel;
+    c.auto_log_x = axes.moves;  // as the path chart
+    f.panels.push_back(c);
+  }
+  if (f.panels.size() == 2) f.shares = {3, 2};
+  return f;
 }
 
 }  // namespace
@@ -181,6 +293,13 @@ int diagram(const std::string& scene_file, const std::string& out_dir, const Dia
     model = assembly::build_model(sc);
     scene_text = output::read_all(sc.file);
   } catch (const std::exception& e) {
+    error_line(e.what());
+    return 2;
+  }
+  Measure measure;
+  try {
+    measure = parse_measure(options.measure, model);
+  } catch (const InvalidInput& e) {
     error_line(e.what());
     return 2;
   }
@@ -237,10 +356,21 @@ int diagram(const std::string& scene_file, const std::string& out_dir, const Dia
       traced.push_back(std::move(t));
     }
     output::write_atomic(fs::path(out_dir) / "diagram.csv", csv);
-    render::write_chart(fs::path(out_dir) / "diagram", diagram_chart(sc, model, traced), sc.render.width,
-                        sc.render.height);  // diagram.png, .svg and .pdf
+    const std::vector<double> wm = weighted_mode(model, traced);
+    output::write_atomic(fs::path(out_dir) / "points.csv", points_csv(model, measure, wm, traced));
+    const render::Figure figure = diagram_figure(sc, model, done, traced, measure, wm);
+    render::write_figure(fs::path(out_dir) / "diagram", figure, sc.render.width, sc.render.height);  // .png, .svg, .pdf
+    if (options.figure) *options.figure = figure;
+    if (frames)  // an animation of each branch beside diagram.png, as the gallery makes them
+      for (std::size_t b = 0; b < traced.size(); ++b) {
+        const fs::path folder = fs::path(out_dir) / fmt::format("branch-{:02d}", b);
+        std::vector<fs::path> pictures;
+        for (const Snapshot& s : traced[b].steps) pictures.push_back(folder / "frames" / (output::step_name(s.step) + ".png"));
+        if (!pictures.empty()) write_animation(pictures, fs::path(folder).concat("-anim.png"));
+      }
     if (!options.quiet)
-      std::printf("diagram: %zu branches in %s (diagram.csv, diagram.png)\n", traced.size(), out_dir.c_str());
+      std::printf("diagram: %zu branches in %s (diagram.csv, points.csv, diagram.png%s)\n", traced.size(), out_dir.c_str(),
+                  frames ? ", branch-NN-anim.png" : "");
     return failed ? 1 : 0;
   } catch (const std::exception& e) {
     error_line(e.what());

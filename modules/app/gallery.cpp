@@ -7,6 +7,7 @@ module;
 #include <cstdio>
 #include <exception>
 #include <filesystem>
+#include <sstream>
 #include <stdexcept>
 #include <string>
 #include <vector>
@@ -14,29 +15,12 @@ module;
 module lagrain.app;
 import lagrain.io;
 import lagrain.output;
-import lagrain.render;
 
 namespace fs = std::filesystem;
 
 namespace lagrain::app {
 
 namespace {
-
-constexpr int kMaxAnimationFrames = 40;
-constexpr int kDelayMs = 80;
-constexpr std::uintmax_t kAnimationBudget = 1536 * 1024;  // bytes: a README page should stay light
-
-// At most `count` indices of [0, n), evenly spread, first and last included: a fixed choice, so
-// the animation is the same every time.
-std::vector<std::size_t> spread(std::size_t n, std::size_t count) {
-  std::vector<std::size_t> picked;
-  if (n <= count) {
-    for (std::size_t k = 0; k < n; ++k) picked.push_back(k);
-    return picked;
-  }
-  for (std::size_t k = 0; k < count; ++k) picked.push_back((k * (n - 1) + (count - 1) / 2) / (count - 1));
-  return picked;
-}
 
 // Byte copy through the one atomic writer, so that an interrupted gallery never leaves a torn picture.
 void copy_atomically(const fs::path& from, const fs::path& to) { io::write_atomic(to, io::read_all(from)); }
@@ -83,29 +67,53 @@ int gallery(const std::string& gallery_dir, const std::string& work_dir) {
       copy_atomically(frames.back(), still);
       for (const char* format : {".png", ".svg", ".pdf"})  // the path chart in each of its formats
         copy_atomically(fs::path(out / "path").replace_extension(format), fs::path(chart).replace_extension(format));
-      // Half size first; membranes that change everywhere every frame get a third, then fewer frames.
-      const auto picked = spread(frames.size(), kMaxAnimationFrames);
-      std::vector<render::Image> full;
-      for (std::size_t k : picked) full.push_back(render::read_png(frames[k]));
-      int factor = 2;
-      std::size_t count = full.size();
-      for (;;) {
-        std::vector<render::Image> pictures;
-        for (std::size_t k : spread(full.size(), count)) pictures.push_back(render::downscale(full[k], factor));
-        render::write_apng(anim, pictures, kDelayMs);
-        const std::uintmax_t bytes = fs::file_size(anim);
-        if (bytes <= kAnimationBudget || count <= 2) break;
-        if (factor == 2) factor = 3;
-        else count = std::max<std::size_t>(2, std::size_t(0.95 * double(count) * double(kAnimationBudget) / double(bytes)));
-      }
+      const Animation a = write_animation(frames, anim);
       const double seconds = std::chrono::duration<double>(Clock::now() - t0).count();
       std::printf("%-22s %4zu steps %6.1f s   %s, %s, %s (%zu frames at 1/%d size, %s)\n", name.c_str(),
                   steps.size() - 1, seconds, still.c_str(), chart.filename().c_str(), anim.filename().c_str(),
-                  count, factor, kilobytes(anim).c_str());
+                  a.frames, a.factor, kilobytes(anim).c_str());
       std::fflush(stdout);
     } catch (const std::exception& e) {
       std::fprintf(stderr, "lagrain: %s\n", e.what());
       std::printf("%-22s FAILED writing its pictures\n", name.c_str());
+      ++failed;
+    }
+  }
+  // The whole bifurcation diagrams of the scenes gallery_dir/diagrams.txt names (one a line; # comments).
+  std::vector<std::string> diagrams;
+  {
+    std::istringstream lines(fs::exists(fs::path(gallery_dir) / "diagrams.txt") ? io::read_all(fs::path(gallery_dir) / "diagrams.txt") : "");
+    for (std::string line; std::getline(lines, line);) {
+      line = line.substr(0, line.find('#'));
+      line.erase(0, line.find_first_not_of(" \t"));
+      line.erase(line.find_last_not_of(" \t\r") + 1);
+      if (!line.empty()) diagrams.push_back(line);
+    }
+  }
+  for (const auto& name : diagrams) {
+    const fs::path scene = fs::path(gallery_dir) / (name + ".toml"), out = fs::path(work_dir) / (name + "-diagram");
+    const auto t0 = Clock::now();
+    const int status = fs::exists(scene) ? diagram(scene.string(), out.string(), {.quiet = true}) : 2;
+    if (status != 0) {
+      std::printf("%-22s diagram FAILED (exit %d%s), no pictures written\n", name.c_str(), status,
+                  fs::exists(scene) ? "; the reason is above" : ": no such scene in diagrams.txt");
+      ++failed;
+      continue;
+    }
+    try {
+      fs::create_directories(images);
+      const fs::path chart = images / (name + "-diagram.png");
+      for (const char* format : {".png", ".svg", ".pdf"})
+        copy_atomically(fs::path(out / "diagram").replace_extension(format), fs::path(chart).replace_extension(format));
+      int animations = 0;
+      for (int b = 0; fs::exists(out / fmt::format("branch-{:02d}-anim.png", b)); ++b, ++animations)
+        copy_atomically(out / fmt::format("branch-{:02d}-anim.png", b), images / fmt::format("{}-diagram-branch-{:02d}-anim.png", name, b));
+      std::printf("%-22s diagram %6.1f s   %s, %d branch animations\n", name.c_str(),
+                  std::chrono::duration<double>(Clock::now() - t0).count(), chart.c_str(), animations);
+      std::fflush(stdout);
+    } catch (const std::exception& e) {
+      std::fprintf(stderr, "lagrain: %s\n", e.what());
+      std::printf("%-22s diagram FAILED writing its pictures\n", name.c_str());
       ++failed;
     }
   }

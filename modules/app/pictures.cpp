@@ -4,6 +4,7 @@ module;
 #include <algorithm>
 #include <array>
 #include <cmath>
+#include <cstdint>
 #include <cstdio>
 #include <filesystem>
 #include <future>
@@ -59,38 +60,19 @@ constexpr std::array<std::uint8_t, 3> blue{31, 119, 180}, orange{255, 127, 14}, 
 // The equilibrium path: reaction against lambda under prescribed motion, lambda against the load's
 // displacement f.u under pure loads; stable parts solid, unstable dashed, critical points marked.
 render::Chart path_chart(const scene::Scene& sc, const assembly::Model& m, const std::vector<Snapshot>& steps) {
-  const bool moves = std::any_of(m.ubar.begin(), m.ubar.end(), [](double v) { return v != 0.0; });
+  const PathAxes axes = path_axes(m);
   render::Chart c;
   c.title = sc.title.empty() ? "equilibrium path" : sc.title;
-  c.xlabel = moves ? "lambda" : "load displacement f.u";
-  c.ylabel = moves ? "reaction R" : "lambda";
-  render::Series stable{"stable", {}, {}, blue}, unstable{"unstable", {}, {}, orange, true};
-  render::Series limits{"limit point", {}, {}, red, false, false, true};
-  render::Series bifs{"bifurcation", {}, {}, green, false, false, true};
-  const double nan = std::numeric_limits<double>::quiet_NaN();
-  for (std::size_t k = 0; k < steps.size(); ++k) {
-    const auto& s = steps[k];
-    const double x = moves ? s.lambda : s.load_displacement, y = moves ? s.reaction : s.lambda;
-    const bool is_stable = s.negative_eigenvalues == 0;
-    // Each segment belongs to the stability of its far end; the other series gets a break.
-    if (k > 0 && (steps[k - 1].negative_eigenvalues == 0) != is_stable) {
-      const auto& p = steps[k - 1];
-      auto& to = is_stable ? stable : unstable;
-      to.x.push_back(moves ? p.lambda : p.load_displacement);
-      to.y.push_back(moves ? p.reaction : p.lambda);
-    }
-    (is_stable ? stable : unstable).x.push_back(x);
-    (is_stable ? stable : unstable).y.push_back(y);
-    (is_stable ? unstable : stable).x.push_back(nan);
-    (is_stable ? unstable : stable).y.push_back(nan);
-    if (s.event == continuation::Event::limit) limits.x.push_back(x), limits.y.push_back(y);
-    if (s.event == continuation::Event::bifurcation) bifs.x.push_back(x), bifs.y.push_back(y);
-  }
-  for (auto* series : {&stable, &unstable, &limits, &bifs})  // a legend names only what is drawn
+  c.xlabel = axes.xlabel;
+  c.ylabel = axes.ylabel;
+  PathSeries p{{"stable", {}, {}, blue}, {"unstable", {}, {}, orange, true}, {"limit point", {}, {}, red, false, false, true},
+               {"bifurcation", {}, {}, green, false, false, true}};
+  add_path(steps, axes.xy, p);
+  for (auto* series : {&p.stable, &p.unstable, &p.limits, &p.bifurcations})  // a legend names only what is drawn
     if (std::any_of(series->x.begin(), series->x.end(), [](double v) { return std::isfinite(v); }))
       c.series.push_back(*series);
   // Euler's column bifurcates at lambda = 5e-8 of 1: its lambda axis goes logarithmic by itself.
-  c.auto_log_x = moves;
+  c.auto_log_x = axes.moves;
   return c;
 }
 
@@ -117,6 +99,71 @@ render::Chart energy_chart(const std::vector<Snapshot>& steps) {
 }
 
 }  // namespace
+
+namespace {
+
+constexpr int kMaxAnimationFrames = 40;
+constexpr int kDelayMs = 80;
+constexpr std::uintmax_t kAnimationBudget = 1536 * 1024;  // bytes: a README page should stay light
+
+// At most `count` indices of [0, n), evenly spread, first and last included: a fixed choice, so
+// the animation is the same every time.
+std::vector<std::size_t> spread(std::size_t n, std::size_t count) {
+  std::vector<std::size_t> picked;
+  if (n <= count) {
+    for (std::size_t k = 0; k < n; ++k) picked.push_back(k);
+    return picked;
+  }
+  for (std::size_t k = 0; k < count; ++k) picked.push_back((k * (n - 1) + (count - 1) / 2) / (count - 1));
+  return picked;
+}
+
+}  // namespace
+
+Animation write_animation(const std::vector<fs::path>& frames, const fs::path& file) {
+  // Half size first; membranes that change everywhere every frame get a third, then fewer frames.
+  const auto picked = spread(frames.size(), kMaxAnimationFrames);
+  std::vector<render::Image> full;
+  for (std::size_t k : picked) full.push_back(render::read_png(frames[k]));
+  int factor = 2;
+  std::size_t count = full.size();
+  for (;;) {
+    std::vector<render::Image> pictures;
+    for (std::size_t k : spread(full.size(), count)) pictures.push_back(render::downscale(full[k], factor));
+    render::write_apng(file, pictures, kDelayMs);
+    const std::uintmax_t bytes = fs::file_size(file);
+    if (bytes <= kAnimationBudget || count <= 2) break;
+    if (factor == 2) factor = 3;
+    else count = std::max<std::size_t>(2, std::size_t(0.95 * double(count) * double(kAnimationBudget) / double(bytes)));
+  }
+  return {count, factor};
+}
+
+PathAxes path_axes(const assembly::Model& m) {
+  if (std::any_of(m.ubar.begin(), m.ubar.end(), [](double v) { return v != 0.0; }))
+    return {true, "lambda", "reaction R", [](const Snapshot& s) { return std::array{s.lambda, s.reaction}; }};
+  return {false, "load displacement f.u", "lambda", [](const Snapshot& s) { return std::array{s.load_displacement, s.lambda}; }};
+}
+
+void add_path(const std::vector<Snapshot>& steps, const Projection& xy, PathSeries& p) {
+  const double nan = std::numeric_limits<double>::quiet_NaN();
+  for (std::size_t k = 0; k < steps.size(); ++k) {
+    const auto& s = steps[k];
+    const auto [x, y] = xy(s);
+    const bool is_stable = s.negative_eigenvalues == 0;
+    auto& to = is_stable ? p.stable : p.unstable;
+    auto& other = is_stable ? p.unstable : p.stable;
+    // Each segment belongs to the stability of its far end; the other series gets a break.
+    if (k > 0 && (steps[k - 1].negative_eigenvalues == 0) != is_stable) {
+      const auto [px, py] = xy(steps[k - 1]);
+      to.x.push_back(px), to.y.push_back(py);
+    }
+    to.x.push_back(x), to.y.push_back(y);
+    other.x.push_back(nan), other.y.push_back(nan);
+    if (s.event == continuation::Event::limit) p.limits.x.push_back(x), p.limits.y.push_back(y);
+    if (s.event == continuation::Event::bifurcation) p.bifurcations.x.push_back(x), p.bifurcations.y.push_back(y);
+  }
+}
 
 void draw_run(const fs::path& dir, const scene::Scene& sc, const assembly::Model& m, const std::vector<Snapshot>& steps,
               bool frames, bool progress) {

@@ -21,6 +21,10 @@ export namespace lagrain::continuation {
 Summary trace(const assembly::Model& model, const PathOptions& options, const Observer& observer,
               const CheckpointSink& checkpoint = {}, const PathState* start = nullptr);
 
+// The arc-length metric, per free unknown: 1 for x and y, the mean radius squared for rotations
+// (metres and radians do not mix).
+std::vector<double> free_weights(const assembly::Model& model);
+
 }  // namespace lagrain::continuation
 
 // Shared by the implementation units, not exported.
@@ -30,8 +34,6 @@ namespace lagrain::continuation {
 Summary relax(const assembly::Model& model, const scene::PathOptions& options, const Observer& observer);
 // The "Problem" and "Asked" parts of a summary.
 Summary describe(const assembly::Model& model, const scene::PathOptions& options, int colours, std::string method);
-// Per free unknown: 1 for x and y, the mean radius squared for rotations (metres and radians do not mix).
-std::vector<double> free_weights(const assembly::Model& model);
 // f . u over the free unknowns: the displacement the loads work through.
 double load_displacement(const assembly::Model& model, const std::vector<double>& u);
 // The sparse solver's options for [path] factorization (automatic: MUMPS when MPI runs more than one rank).

@@ -126,17 +126,31 @@ void number_surfaces(std::vector<std::uint8_t>& svg) {
   svg.assign(out.begin(), out.end());
 }
 
-// A vector document of the chart, in memory; pixels are points (1/72 in).
-std::vector<std::uint8_t> vector_chart(const Chart& chart, const ChartLayout& l, bool pdf) {
+// The panels of a figure; a single chart is painted as it always was (no clip, no offset).
+void paint_figure(cairo_t* cr, const Figure& figure, const FigureLayout& f) {
+  if (figure.panels.size() == 1) return paint_chart(cr, figure.panels[0], f.charts[0]);
+  for (std::size_t k = 0; k < figure.panels.size(); ++k) {
+    const Rect& p = f.panels[k];
+    cairo_save(cr);
+    cairo_translate(cr, p.x0, p.y0);
+    cairo_rectangle(cr, 0, 0, p.x1 - p.x0, p.y1 - p.y0);
+    cairo_clip(cr);
+    paint_chart(cr, figure.panels[k], f.charts[k]);
+    cairo_restore(cr);
+  }
+}
+
+// A vector document of the figure, in memory; pixels are points (1/72 in).
+std::vector<std::uint8_t> vector_figure(const Figure& figure, const FigureLayout& f, int width, int height, bool pdf) {
   std::vector<std::uint8_t> bytes;
-  cairo_surface_t* surface = pdf ? cairo_pdf_surface_create_for_stream(append_bytes, &bytes, l.width, l.height)
-                                 : cairo_svg_surface_create_for_stream(append_bytes, &bytes, l.width, l.height);
+  cairo_surface_t* surface = pdf ? cairo_pdf_surface_create_for_stream(append_bytes, &bytes, width, height)
+                                 : cairo_svg_surface_create_for_stream(append_bytes, &bytes, width, height);
   if (pdf) {  // fixed metadata: the file must not change from one run to the next
     cairo_pdf_surface_set_metadata(surface, CAIRO_PDF_METADATA_CREATOR, "lagrain");
     cairo_pdf_surface_set_metadata(surface, CAIRO_PDF_METADATA_CREATE_DATE, "2000-01-01T00:00:00Z");
   }
   cairo_t* cr = cairo_create(surface);
-  paint_chart(cr, chart, l);
+  paint_figure(cr, figure, f);
   cairo_destroy(cr);
   cairo_surface_finish(surface);
   const cairo_status_t status = cairo_surface_status(surface);
@@ -149,20 +163,26 @@ std::vector<std::uint8_t> vector_chart(const Chart& chart, const ChartLayout& l,
 
 }  // namespace
 
-Image draw_chart(const Chart& chart, int width, int height) {
+Image draw_figure(const Figure& figure, int width, int height) {
   if (width <= 0 || height <= 0) throw std::invalid_argument(fmt::format("draw_chart: size {}x{}", width, height));
-  const ChartLayout l = chart_layout(chart, width, height);
+  const FigureLayout f = figure_layout(figure, width, height);
   Image image{width, height, std::vector<std::uint8_t>(std::size_t(width) * height * 3, 255)};
-  paint_over(image, [&](cairo_t* cr) { paint_chart(cr, chart, l); });
+  paint_over(image, [&](cairo_t* cr) { paint_figure(cr, figure, f); });
   return image;
 }
 
-void write_chart(const std::filesystem::path& stem, const Chart& chart, int width, int height) {
+void write_figure(const std::filesystem::path& stem, const Figure& figure, int width, int height) {
   std::filesystem::path file = stem;
-  write_png(file.replace_extension(".png"), draw_chart(chart, width, height));
-  const ChartLayout l = chart_layout(chart, width, height);
-  write_atomically(file.replace_extension(".svg"), vector_chart(chart, l, false));
-  write_atomically(file.replace_extension(".pdf"), vector_chart(chart, l, true));
+  write_png(file.replace_extension(".png"), draw_figure(figure, width, height));
+  const FigureLayout f = figure_layout(figure, width, height);
+  write_atomically(file.replace_extension(".svg"), vector_figure(figure, f, width, height, false));
+  write_atomically(file.replace_extension(".pdf"), vector_figure(figure, f, width, height, true));
+}
+
+Image draw_chart(const Chart& chart, int width, int height) { return draw_figure(Figure{{chart}, {}}, width, height); }
+
+void write_chart(const std::filesystem::path& stem, const Chart& chart, int width, int height) {
+  write_figure(stem, Figure{{chart}, {}}, width, height);
 }
 
 }  // namespace lagrain::render

@@ -8,8 +8,10 @@ module;
 #include <cstddef>
 #include <limits>
 #include <sstream>
+#include <stdexcept>
 #include <string>
 #include <vector>
+#include <fmt/format.h>
 module lagrain.render;
 import :text;
 
@@ -156,12 +158,14 @@ bool squeezed_left(const Chart& chart) {
   return first > 0 && first < 0.01 * hi;
 }
 
+double auto_scale(int width, int height) { return std::max(0.5, std::min(width, height) / 360.0); }
+
 }  // namespace
 
-ChartLayout chart_layout(const Chart& chart, int width, int height) {
+ChartLayout chart_layout(const Chart& chart, int width, int height, double scale) {
   ChartLayout l;
   l.width = width, l.height = height;
-  const double u = l.scale = std::max(0.5, std::min(width, height) / 360.0);
+  const double u = l.scale = scale > 0 ? scale : auto_scale(width, height);
   l.line_width = 1.5 * u, l.marker_radius = 2.25 * u, l.tick = 5 * u;
   const double pad = 8 * u, gap = 4 * u, tick_font = 7 * u, label_font = 7.5 * u, legend_font = 7 * u;
   const double tick_h = font_metrics(tick_font).height(), label_h = font_metrics(label_font).height();
@@ -256,6 +260,32 @@ ChartLayout chart_layout(const Chart& chart, int width, int height) {
     l.texts.push_back({chart.ylabel, {pad, cy - w / 2, pad + label_h, cy + w / 2}, label_font, TextRole::ylabel, true});
   }
   return l;
+}
+
+FigureLayout figure_layout(const Figure& figure, int width, int height) {
+  if (figure.panels.empty()) throw std::invalid_argument("figure_layout: a figure without panels");
+  if (!figure.shares.empty() && figure.shares.size() != figure.panels.size())
+    throw std::invalid_argument(fmt::format("figure_layout: {} shares for {} panels", figure.shares.size(), figure.panels.size()));
+  std::vector<double> shares = figure.shares;
+  if (shares.empty()) shares.assign(figure.panels.size(), 1.0);
+  double total = 0;
+  for (const double s : shares) {
+    if (!(s > 0)) throw std::invalid_argument(fmt::format("figure_layout: share {} is not positive", s));
+    total += s;
+  }
+  FigureLayout f;
+  double before = 0, scale = std::numeric_limits<double>::infinity();
+  for (std::size_t k = 0; k < shares.size(); ++k) {
+    // Whole pixels: panel edges fall on pixel boundaries, and the last ends at the image's edge.
+    const int x0 = int(std::lround(width * before / total)), x1 = int(std::lround(width * (before + shares[k]) / total));
+    before += shares[k];
+    f.panels.push_back({double(x0), 0.0, double(x1), double(height)});
+    scale = std::min(scale, auto_scale(std::max(1, x1 - x0), height));  // the narrowest panel's
+  }
+  for (std::size_t k = 0; k < shares.size(); ++k)
+    f.charts.push_back(chart_layout(figure.panels[k], std::max(1, int(f.panels[k].x1 - f.panels[k].x0)), height,
+                                    figure.panels.size() > 1 ? scale : 0));
+  return f;
 }
 
 }  // namespace lagrain::render

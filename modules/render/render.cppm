@@ -91,12 +91,28 @@ struct ChartLayout {
   std::vector<double> x_minor, y_minor;  // and of the minor ones (log axes)
 };
 
-ChartLayout chart_layout(const Chart& chart, int width, int height);
+// `scale`: the unit of text, lines and gaps (0: from the image, min(width, height) / 360; a figure
+// gives all its panels one, so that their texts match).
+ChartLayout chart_layout(const Chart& chart, int width, int height, double scale = 0);
 // The chart as pixels (antialiased, drawn by cairo with DejaVu Sans).
 Image draw_chart(const Chart& chart, int width, int height);
 // STEM.png, STEM.svg and STEM.pdf beside each other (a STEM's extension is replaced), each written
 // atomically; the SVG and PDF are vector graphics of the same drawing. Throws naming the file.
 void write_chart(const std::filesystem::path& stem, const Chart& chart, int width, int height);
+
+// Charts side by side in one image (panels), each laid out alone in its share of the width.
+struct Figure {
+  std::vector<Chart> panels;
+  std::vector<double> shares;  // relative widths, one per panel; empty: equal
+};
+struct FigureLayout {
+  std::vector<Rect> panels;           // each panel's place in the image
+  std::vector<ChartLayout> charts;    // each panel's layout, in its own pixels (origin at its top left)
+};
+FigureLayout figure_layout(const Figure& figure, int width, int height);
+Image draw_figure(const Figure& figure, int width, int height);
+// As write_chart; a figure of one panel is byte for byte that chart.
+void write_figure(const std::filesystem::path& stem, const Figure& figure, int width, int height);
 
 class Renderer {
  public:
