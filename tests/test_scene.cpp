@@ -206,7 +206,7 @@ TEST_CASE("UnknownKeySuggestsNearest") {
       {"[[constraint]]\nselect = 'all'\nuxx = 1", "test.toml:3: unknown key 'constraint[1].uxx' (did you mean 'ux'?)"},
       {"[interactions.scatter]\nseeed = 3", "test.toml:2: unknown key 'interactions.scatter.seeed' (did you mean 'seed'?)"},
       {"titel = 'x'", "test.toml:1: unknown key 'titel' (did you mean 'title'?)"},
-      {"[grains]\nny = 2\nzeta = 1\nalpha = 1", "test.toml:3: unknown key 'grains.zeta' (valid keys: lattice, nx, ny, radius, file, contact_tolerance)"},
+      {"[grains]\nny = 2\nzeta = 1\nalpha = 1", "test.toml:3: unknown key 'grains.zeta' (valid keys: lattice, nx, ny, radius, file, contact_tolerance, count, size_ratio, aspect, seed, loose)"},
   });
 }
 
@@ -271,7 +271,7 @@ TEST_CASE("UnknownChoiceListsValidOnes") {
   check_errors({
       {"[path]\nmethod = 'arc'", "test.toml:2: key 'path.method': must be one of \"riks\", \"newton\", \"relax\", got \"arc\""},
       {"[path]\nbranch = 'jump'", "test.toml:2: key 'path.branch': must be one of \"switch\", \"stay\", got \"jump\""},
-      {"[grains]\nlattice = 'cubic'", "test.toml:2: key 'grains.lattice': must be one of \"square\", \"hexagonal\", \"file\", got \"cubic\""},
+      {"[grains]\nlattice = 'cubic'", "test.toml:2: key 'grains.lattice': must be one of \"square\", \"hexagonal\", \"file\", \"jammed\", got \"cubic\""},
       {"[render]\ncolor = 'red'", "test.toml:2: key 'render.color': must be one of \"energy\", \"stretch\", \"bend\", \"slide\", \"rotation\", got \"red\""},
       {"[interactions.scatter]\nfields = ['d']", "test.toml:2: key 'interactions.scatter.fields[1]': must be one of \"a\", \"b\", \"c\", got \"d\""},
       {"[[load]]\nselect = 'middle'", "test.toml:2: key 'load[1].select': must be one of \"bottom\", \"top\", \"left\", \"right\", \"all\", \"ids\", \"box\", got \"middle\""},

@@ -78,6 +78,12 @@ void Assembler::pin(const std::vector<double>& u, Evaluation& out, bool want_mat
     for (int f : pinned_) is_pinned_[f] = 1;
     ++pin_version_;
   }
+  std::uint64_t h = 1469598103934665603ull;  // FNV-1a over the pairs, then the pins
+  const auto mix = [&](int v) { h = (h ^ static_cast<std::uint32_t>(v)) * 1099511628211ull; };
+  for (const auto& c : active_) mix(c[0]), mix(c[1]);
+  mix(-1);
+  for (int f : pinned_) mix(f);
+  signature_ = h;
   if (pinned_.empty()) return;
   double rr = 0;
   for (int f : pinned_) out.residual[f] = 0;

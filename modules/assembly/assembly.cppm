@@ -164,6 +164,8 @@ class Assembler {
   const std::vector<PinCause>& pin_causes() const { return zero_.causes(); }
   const std::vector<int>& pinned_dofs() const { return zero_.dofs(); }
   int pin_version() const { return pin_version_; }
+  // A hash of the active contacts and the pinned components of the last evaluation: equal sets, equal hashes.
+  std::uint64_t contact_signature() const { return signature_; }
   int colours() const { return static_cast<int>(colour_start_.size()) - 1; }
   // Per-pair energies of the last evaluation (for colouring and output).
   const std::vector<energies::PairEnergy>& pair_energies() const { return pair_energy_; }
@@ -171,7 +173,7 @@ class Assembler {
   // solver analyses again when this changes).
   int patterns() const { return patterns_; }
   // The contact pairs the pattern holds beyond the interactions (i, j flattened): a checkpoint keeps
-  // them so that a resumed run factorises the same pattern; hold_contacts restores them.
+  // them so that a resumed run factorises the same pattern; hold_contacts makes them the pattern's.
   std::vector<int> pattern_contacts() const;
   void hold_contacts(const std::vector<int>& flat);
 
@@ -197,6 +199,7 @@ class Assembler {
   std::vector<char> is_pinned_;          // per free unknown
   std::vector<double> pin_stiffness_;    // per free unknown: the pinned row's diagonal
   int pin_version_ = 0;
+  std::uint64_t signature_ = 0;
   void pin(const std::vector<double>& u, Evaluation& out, bool want_matrix);
   void build_pattern();                  // K_ff's pattern and the pairs' slots, from pairs + pattern_contacts_
   bool detect(const std::vector<double>& u);  // candidates_ at u, growing the pattern; false if not finite

@@ -138,13 +138,11 @@ std::vector<int> Assembler::pattern_contacts() const {
 }
 
 void Assembler::hold_contacts(const std::vector<int>& flat) {
-  std::vector<std::array<int, 2>> add;
-  for (std::size_t k = 0; k + 1 < flat.size(); k += 2) add.push_back({flat[k], flat[k + 1]});
-  std::sort(add.begin(), add.end());
-  std::vector<std::array<int, 2>> merged;
-  std::set_union(held_.begin(), held_.end(), add.begin(), add.end(), std::back_inserter(merged));
-  if (merged.size() == held_.size()) return;
-  held_ = std::move(merged);
+  std::vector<std::array<int, 2>> now;
+  for (std::size_t k = 0; k + 1 < flat.size(); k += 2) now.push_back({flat[k], flat[k + 1]});
+  std::sort(now.begin(), now.end());
+  if (now == held_) return;
+  held_ = std::move(now);
   build_pattern();
 }
 
@@ -178,7 +176,10 @@ bool Assembler::detect(const std::vector<double>& u) {
     return c[2] < 0 && !std::binary_search(held_.begin(), held_.end(), std::array<int, 2>{c[0], c[1]});
   };
   if (std::none_of(candidates_.begin(), candidates_.end(), outside)) return true;
-  // A candidate the pattern does not hold: grow it by every pair within the wider reach, once.
+  // A candidate the pattern does not hold: the pattern becomes every pair within the wider reach now.
+  // Those it held before and that have moved apart leave it: a band whose grains slide past many
+  // neighbours would otherwise keep them all (a 100 x 50 band: 31 entries a column, a simplicial
+  // LDL^T of 7.2 million entries taking 18 s, against about 9 and a fraction of a second).
   std::vector<std::array<int, 3>> wider;
   near_pairs(model_, u, 0, pattern_reach, wider, model_.intact);
   std::vector<int> flat;

@@ -217,6 +217,8 @@ Model build_model(const scene::Scene& scene) {
   m.grains = scene.grains.lattice == scene::Lattice::jammed ? packing::jammed_packing(scene.grains)
                                                            : geometry::build_grains(scene.grains);
   m.pairs = geometry::find_pairs(m.grains, scene.grains.contact_tolerance);
+  // A jammed packing's edges are its walls: the grains against them, within the bonding tolerance.
+  const double wall_gap = scene.grains.lattice == scene::Lattice::jammed ? scene.grains.contact_tolerance : -1;
   const int n = static_cast<int>(m.grains.size());
 
   // Pair geometry and constants; the scatter draws three factors per pair whichever fields are
@@ -269,7 +271,7 @@ Model build_model(const scene::Scene& scene) {
   std::vector<int> set_by(N, 0);
   for (std::size_t c = 0; c < scene.constraints.size(); ++c) {
     const auto& con = scene.constraints[c];
-    const auto ids = geometry::select(m.grains, con.select, scene.file);
+    const auto ids = geometry::select(m.grains, con.select, scene.file, wall_gap);
     const std::optional<double> comp[3] = {con.ux, con.uy, con.rotation};
     for (int k : ids)
       for (int d = 0; d < 3; ++d) {
@@ -303,7 +305,7 @@ Model build_model(const scene::Scene& scene) {
   for (std::size_t l = 0; l < scene.loads.size(); ++l) {
     const auto& ld = scene.loads[l];
     const double f[3] = {ld.fx, ld.fy, ld.moment};
-    for (int k : geometry::select(m.grains, ld.select, scene.file))
+    for (int k : geometry::select(m.grains, ld.select, scene.file, wall_gap))
       for (int d = 0; d < 3; ++d) {
         if (f[d] == 0.0) continue;
         if (m.free_index[3 * k + d] < 0)

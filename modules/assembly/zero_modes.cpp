@@ -33,11 +33,12 @@ class Span {
     if (rank() == dim_) return false;
     const double size = std::sqrt(std::inner_product(v.begin(), v.end(), v.begin(), 0.0));
     if (!(size > 0)) return false;
-    for (int b = 0; b < rank(); ++b) {
-      const double* e = basis_.data() + b * dim_;
-      const double c = std::inner_product(v.begin(), v.end(), e, 0.0);
-      for (int i = 0; i < dim_; ++i) v[i] -= c * e[i];
-    }
+    for (int pass = 0; pass < 2; ++pass)  // twice: one pass leaves round-off of the nearly parallel rows
+      for (int b = 0; b < rank(); ++b) {
+        const double* e = basis_.data() + b * dim_;
+        const double c = std::inner_product(v.begin(), v.end(), e, 0.0);
+        for (int i = 0; i < dim_; ++i) v[i] -= c * e[i];
+      }
     const double left = std::sqrt(std::inner_product(v.begin(), v.end(), v.begin(), 0.0));
     if (!(left > tolerance * size)) return false;
     for (double& c : v) basis_.push_back(c / left);
@@ -207,7 +208,7 @@ void ZeroModes::find(const Model& m, const std::vector<double>& u, const std::ve
         const Row v = row(m, d, &u);
         std::vector<double> w(dim, 0.0);
         for (int i = 0; i < 3; ++i) w[offset + i] = v[i];
-        if (!sp.add(std::move(w), 1e-9)) continue;
+        if (!sp.add(std::move(w), held_sine)) continue;  // a pin as nearly held as a contact row is not a new one
         dofs_.push_back(d);
         // A lone grain's rotation is its own cause; a piece that nothing touches or holds is a rattler.
         causes_.push_back(comp == 2 && members_[r].size() == 1 ? PinCause::rotation

@@ -150,9 +150,72 @@ Summary Tracer::follow(Solved s0, Loop& loop) {
                                                      o_.max_steps, s0.x.lambda));
 }
 
-std::optional<Summary> Tracer::on_cut_back(const Solved& s0, const Solved& s1, Loop& loop) {
+// A stable path whose Riks steps shrink at kinks of contact (contacts that open and close within a
+// step, grains pinned and released): the next state at fixed lambda, `step` further, by descent of
+// the potential from the last one, as a quasi-static DEM increment would find it; a failure threshold
+// passed on the way is located by bisection on the increment, then settled as any other.
+bool Tracer::descent_step(Solved& s0, Loop& loop, std::optional<Summary>& end) {
+  const double room = o_.lambda_end - s0.x.lambda;
+  double dl = std::min(std::abs(o_.step * loop.t0.lambda), std::abs(room));
+  if (!(dl > 0) || sign(loop.t0.lambda) * sign(room) < 0) return false;
+  const auto at = [&](double increment, Solved& out) {
+    Point y = s0.x;
+    y.lambda = std::abs(increment) == std::abs(room) ? o_.lambda_end : s0.x.lambda + dir_ * increment;
+    int its = 0;
+    std::vector<double> hist;
+    if (!descend(y, its, hist)) return false;
+    out = Solved{};
+    out.x = std::move(y);
+    out.iterations = its;
+    out.history = std::move(hist);
+    keep(out);
+    out.landed = out.x.lambda == o_.lambda_end;
+    return true;
+  };
+  Solved s1;
+  for (int h = 0; !at(dl, s1); ++h) {
+    if (h == descent_halvings) return false;
+    dl *= 0.5;
+  }
+  bool failing = !m_.limits.empty() && overload(s1.x.u).ratio >= 1;
+  if (failing) {  // the first threshold on the way, to locate_tolerance in lambda
+    double lo = 0, hi = dl;
+    Solved below = s0;
+    while (hi - lo > locate_tolerance * lambda_scale(s0.x.lambda + hi)) {
+      const double mid = 0.5 * (lo + hi);
+      Solved sm;
+      if (!at(mid, sm)) break;
+      if (overload(sm.x.u).ratio >= 1) hi = mid, s1 = std::move(sm);
+      else lo = mid, below = std::move(sm);
+    }
+    s1.landed = false;
+  }
+  ++summary_.descents;
+  s1.singular = factorize(Refactor::equilibrium) == linalg::FactorStatus::singular;
+  s1.negative = negative_;
+  oriented_tangent(s1, loop.t0);
+  loop.ds = o_.step;
+  if (failing) {
+    if (!record(s1, Event::none, arc(s0, s1))) return end = stopped(s1), true;
+    std::string why;
+    Tangent t0 = s1.t;
+    if (!settle(s1, t0, why)) return end = why.empty() ? stopped(s1) : finish(Termination::no_convergence, why), true;
+    const int negative = s1.negative, lambda_sign = sign(s1.t.lambda);
+    go_on(s0, std::move(s1), loop, negative, lambda_sign);
+    return true;
+  }
+  end = on_regular(s0, std::move(s1), loop);
+  loop.ds = o_.step;
+  return true;
+}
+
+std::optional<Summary> Tracer::on_cut_back(Solved& s0, const Solved& s1, Loop& loop) {
   ++summary_.cutbacks;
   loop.ds *= 0.5;
+  if (riks_ && m_.contact && loop.ds < descent_below * o_.step && s0.negative == 0 && loop.known.u.empty()) {
+    std::optional<Summary> end;
+    if (descent_step(s0, loop, end)) return end;
+  }
   if (loop.ds >= o_.min_step * o_.step) return std::nullopt;
   const double last = s1.history.empty() ? NAN : s1.history.back();
   return finish(Termination::no_convergence,

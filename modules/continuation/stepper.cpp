@@ -3,6 +3,7 @@
 // the tests that reject a step which jumped to another branch.
 module;
 #include <algorithm>
+#include <cstdint>
 #include <cmath>
 #include <utility>
 #include <vector>
@@ -18,14 +19,16 @@ namespace lagrain::continuation {
 bool Tracer::correct(Point& x, const Tangent* plane, int& iterations, std::vector<double>& history) {
   double previous = INFINITY;
   int growth = 0, its = 0;
-  int contacts = -1, halvings = 0;  // contact (issue 11)
+  std::uint64_t contacts = 0;  // contact (issue 11): the active set and the pins, as a signature
+  int halvings = 0;
   Point before;
   for (;;) {
     if (!evaluate(x)) return false;
     const double rel = ev_.relative_residual();
-    // Contact (issue 11): an update that switched contacts on or off and raised the residual is
-    // halved (Newton cycles across the kink of a grazing contact otherwise).
-    if (m_.contact && its > 0 && rel > previous && ev_.contacts != contacts && halvings < 20) {
+    // Contact (issue 11): an update that switched contacts on or off (or one on and another off, or
+    // pinned another component) and raised the residual is halved (Newton cycles across the kink of a
+    // grazing contact otherwise).
+    if (m_.contact && its > 0 && rel > previous && asm_->contact_signature() != contacts && halvings < 20) {
       for (int f = 0; f < m_.free(); ++f) x.u[m_.free_dofs[f]] = 0.5 * (before.u[m_.free_dofs[f]] + x.u[m_.free_dofs[f]]);
       x.lambda = 0.5 * (before.lambda + x.lambda);
       ++halvings;
@@ -39,7 +42,7 @@ bool Tracer::correct(Point& x, const Tangent* plane, int& iterations, std::vecto
     if (its >= o_.max_iterations) return false;
     if (rel > previous && ++growth >= diverging_growths) return false;  // diverging: cut the step back
     previous = rel;
-    if (m_.contact) contacts = ev_.contacts, before = x;
+    if (m_.contact) contacts = asm_->contact_signature(), before = x;
     double dl = 0;
     if (!newton_update(plane, rel, dl)) return false;
     for (int f = 0; f < m_.free(); ++f) x.u[m_.free_dofs[f]] += du_[f];

@@ -65,6 +65,7 @@ std::string Summary::full() const {
   row("final lambda", fmt::format("{:.17g}", final_lambda));
   row("corrector iterations", fmt::format("{}", iterations));
   row("cut-backs", fmt::format("{}", cutbacks));
+  row("descent steps", fmt::format("{} (at fixed lambda, past kinks of contact: README, Zero modes)", descents));
   row("factorisations / solves", fmt::format("{} / {}", factorizations, solves));
   row("numeric factorisations", fmt::format("{}", factorizations));
   std::string why;

@@ -64,6 +64,11 @@ inline constexpr double singular_shift = 1e-9;
 // Riks: a step whose tangent turns by more than acos(max_turn) is halved (a corner from one
 // branch to another at a branch point would otherwise pass unseen).
 inline constexpr double max_turn = 0.8;
+// Contact: a Riks step on a stable path cut back below this times `step` (kinks of contacts that open
+// and close, grains pinned and released) is taken instead at fixed lambda by descent to the nearest
+// minimum of the potential, `step` further along lambda (halved until it converges).
+inline constexpr double descent_below = 1.0 / 64;
+inline constexpr int descent_halvings = 6;
 // Branch switching: the first step is halved at most this many times until it leaves the known branch.
 inline constexpr int switch_tries = 5;
 
@@ -221,7 +226,8 @@ class Tracer {
 
   // follow.cpp: the path loop and its events (a value ends the path), recording, the path state.
   Summary follow(Solved s0, Loop& loop);
-  std::optional<Summary> on_cut_back(const Solved& s0, const Solved& s1, Loop& loop);
+  std::optional<Summary> on_cut_back(Solved& s0, const Solved& s1, Loop& loop);
+  bool descent_step(Solved& s0, Loop& loop, std::optional<Summary>& end);
   std::optional<Summary> on_regular(Solved& s0, Solved s1, Loop& loop);
   std::optional<Summary> on_failure(Solved& s0, Solved s1, Loop& loop);
   Crossing crossing(const Solved& s1, const Loop& loop) const;

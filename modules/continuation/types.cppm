@@ -114,6 +114,7 @@ struct Summary {
   int steps = 0;              // converged steps after the reference state
   int iterations = 0;         // all corrector iterations, including failed attempts
   int cutbacks = 0;
+  int descents = 0;           // steps taken by descent at fixed lambda where Riks met kinks of contact
   double final_lambda = 0;
   std::vector<CriticalPoint> critical;
   std::vector<Break> broken;  // failed interactions, in order

@@ -142,7 +142,7 @@ std::vector<Pair> find_pairs(const std::vector<Grain>& grains, double contact_to
 }
 
 std::vector<int> select(const std::vector<Grain>& grains, const scene::Selection& selection,
-                        const std::filesystem::path& scene_file) {
+                        const std::filesystem::path& scene_file, double wall_gap) {
   const std::string where = fmt::format("{}:{}", scene_file.string(), selection.line);
   const int n = static_cast<int>(grains.size());
   std::vector<int> ids;
@@ -151,16 +151,23 @@ std::vector<int> select(const std::vector<Grain>& grains, const scene::Selection
       if (keep(grains[k])) ids.push_back(k);
   };
   // `inward` grows away from the edge; a grain belongs to it within half its own radius.
-  const auto edge = [&](auto&& inward) {
+  // Against a wall: `inward` of the surface point nearest it.
+  const auto edge = [&](auto&& inward, double sign) {
+    if (wall_gap >= 0) {
+      const auto surface = [&](const Grain& g) { return inward(g) - sign * g.radius; };
+      const double wall = std::ranges::min(grains | std::views::transform(surface));
+      keep_if([&](const Grain& g) { return surface(g) - wall <= wall_gap * 2 * g.radius; });
+      return;
+    }
     const double extreme = std::ranges::min(grains | std::views::transform(inward));
     keep_if([&](const Grain& g) { return inward(g) - extreme <= g.radius / 2; });
   };
   using scene::SelectKind;
   switch (selection.kind) {
-    case SelectKind::bottom: edge([](const Grain& g) { return g.y; }); break;
-    case SelectKind::top: edge([](const Grain& g) { return -g.y; }); break;
-    case SelectKind::left: edge([](const Grain& g) { return g.x; }); break;
-    case SelectKind::right: edge([](const Grain& g) { return -g.x; }); break;
+    case SelectKind::bottom: edge([](const Grain& g) { return g.y; }, 1); break;
+    case SelectKind::top: edge([](const Grain& g) { return -g.y; }, 1); break;
+    case SelectKind::left: edge([](const Grain& g) { return g.x; }, 1); break;
+    case SelectKind::right: edge([](const Grain& g) { return -g.x; }, 1); break;
     case SelectKind::all: keep_if([](const Grain&) { return true; }); break;
     case SelectKind::ids:
       for (long id : selection.ids) {

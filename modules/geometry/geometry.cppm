@@ -26,7 +26,9 @@ std::vector<Pair> find_pairs(const std::vector<Grain>& grains, double contact_to
 
 // Ids of the selected grains, ascending. Throws scene::SceneError (naming the selection's line)
 // when the selection is empty or names an id that does not exist.
+// With wall_gap >= 0 (a packing made between walls), bottom/top/left/right are the grains against
+// that wall: their surface within wall_gap (r_k + r_k) of the packing's extent.
 std::vector<int> select(const std::vector<Grain>& grains, const scene::Selection& selection,
-                        const std::filesystem::path& scene_file);
+                        const std::filesystem::path& scene_file, double wall_gap = -1);
 
 }  // namespace lagrain::geometry

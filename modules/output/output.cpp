@@ -50,7 +50,8 @@ RunWriter::RunWriter(const fs::path& dir, const assembly::Model& model, const st
   // States and frames of an earlier run in the same folder would be mistaken for this one's.
   for (const char* sub : {"states", "frames"})
     for (const auto& e : fs::directory_iterator(dir / sub, ec))
-      if (e.path().filename().string().rfind("step-", 0) == 0) fs::remove(e.path(), ec);
+      if (const auto name = e.path().filename().string(); name.rfind("step-", 0) == 0 || name.rfind("pinned-", 0) == 0)
+        fs::remove(e.path(), ec);
   for (const auto& e : fs::directory_iterator(dir / "vtk", ec))  // VTK files of an earlier run, if any
     if (e.path().extension() == ".vtp" || e.path().extension() == ".pvd") fs::remove(e.path(), ec);
   // Nor may a later --resume go on from the earlier run's checkpoint.
@@ -113,6 +114,15 @@ void RunWriter::add(const continuation::Step& s) {
     }
     io::write_atomic(dir_ / "states" / (step_name(step) + ".csv"), st);
   });
+  // The zero modes pinned in this state (README, "Zero modes"), when there are any.
+  if (!s.pinned.empty())
+    background_.submit([this, step = s.step, pinned = s.pinned, causes = s.pin_causes] {
+      std::string p = "grain,component,cause\n";
+      for (std::size_t k = 0; k < pinned.size(); ++k)
+        p += fmt::format("{},{},{}\n", pinned[k] / 3, assembly::component_name(pinned[k] % 3),
+                         assembly::pin_cause_name(static_cast<assembly::PinCause>(causes[k])));
+      io::write_atomic(dir_ / "states" / fmt::format("pinned-{:05d}.csv", step), p);
+    });
   path_csv_ += fmt::format("{},{},{},{},{},{},{},{},{},{},{},{},{},{}\n", s.step, number(s.lambda), number(s.energy()),
                            number(s.stretch), number(s.bend), number(s.slide), number(s.reaction), s.iterations,
                            number(s.residual), s.negative_eigenvalues, continuation::event_name(s.event),

@@ -9,8 +9,6 @@ module;
 #include <array>
 #include <cmath>
 #include <cstdint>
-#include <cstdio>
-#include <cstdlib>
 #include <memory>
 #include <numbers>
 #include <random>
@@ -204,12 +202,6 @@ class Jammer {
 
   // Damped Newton at this packing fraction from the current centres; true when the minimum is jammed.
   bool minimise(double fraction, JammedReport& rep) {
-    const int before = rep.iterations;
-    const bool j = minimise_(fraction, rep);
-    if (std::getenv("JDEBUG")) std::fprintf(stderr, "phi %.12f %s %d\n", fraction, j ? "jammed" : "free", rep.iterations - before);
-    return j;
-  }
-  bool minimise_(double fraction, JammedReport& rep) {
     scale(fraction);
     build();
     ++rep.minimisations;
