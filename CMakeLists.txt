@@ -1,5 +1,5 @@
 cmake_minimum_required(VERSION 3.28)
-project(lagrain LANGUAGES CXX)
+project(lagrain VERSION 0.1.0 LANGUAGES CXX)  # `lagrain --version`
 
 # C++20 named modules: clang 19 + clang-scan-deps + Ninja (see README, "Building").
 set(CMAKE_CXX_STANDARD 20)
@@ -125,6 +125,18 @@ target_compile_options(lagrain_core PRIVATE -Wall -Wextra)
 
 add_executable(lagrain tools/lagrain.cpp)
 target_link_libraries(lagrain PRIVATE lagrain_core CLI11::CLI11)
+# version.h: the project's VERSION and the checkout's commit, written at every build (cmake/version.cmake).
+add_custom_target(lagrain_version
+  COMMAND ${CMAKE_COMMAND} -DSOURCE=${CMAKE_SOURCE_DIR} -DOUT=${CMAKE_BINARY_DIR}/generated/version.h
+          -DVERSION=${PROJECT_VERSION} -P ${CMAKE_SOURCE_DIR}/cmake/version.cmake
+  BYPRODUCTS ${CMAKE_BINARY_DIR}/generated/version.h
+  COMMENT "" VERBATIM)
+add_dependencies(lagrain lagrain_version)
+target_include_directories(lagrain PRIVATE ${CMAKE_BINARY_DIR}/generated)
+# `cmake --install build --prefix DIR`: DIR/bin/lagrain, which reads nothing from the source tree (its
+# font and libraries are the system's); the work-precision peers' scripts beside it, in share/.
+install(TARGETS lagrain RUNTIME DESTINATION bin)
+install(FILES bench/peers/scipy_newton.py bench/peers/yade_relax.py DESTINATION share/lagrain/peers)
 
 enable_testing()
 include(Catch)
@@ -134,7 +146,8 @@ target_sources(lagrain_tests PRIVATE FILE_SET CXX_MODULES BASE_DIRS tests FILES 
 target_link_libraries(lagrain_tests PRIVATE lagrain_core Catch2::Catch2)
 target_include_directories(lagrain_tests PRIVATE ${CHOLMOD_INCLUDE_DIR})  # test_pages: SuiteSparse_config
 target_compile_definitions(lagrain_tests PRIVATE LAGRAIN_SOURCE_DIR="${CMAKE_SOURCE_DIR}"
-  LAGRAIN_BINARY="$<TARGET_FILE:lagrain>")
+  LAGRAIN_BINARY="$<TARGET_FILE:lagrain>" LAGRAIN_CMAKE="${CMAKE_COMMAND}" LAGRAIN_BUILD_DIR="${CMAKE_BINARY_DIR}"
+  LAGRAIN_PROJECT_VERSION="${PROJECT_VERSION}")
 add_dependencies(lagrain_tests lagrain)
 catch_discover_tests(lagrain_tests WORKING_DIRECTORY ${CMAKE_BINARY_DIR})
 # The hidden [.mpi] tests run lagrain under mpirun -n 2 (issue 15): one CTest test, not discovered.

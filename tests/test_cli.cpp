@@ -309,3 +309,31 @@ TEST_CASE("ThreadsOptionOutOfRangeIsRefused") {
   CHECK(r.err == "lagrain: --threads: Value 0 not in range 1 to 4096 (see lagrain --help)\n");
   CHECK_FALSE(fs::exists(dir.path / "out"));
 }
+
+TEST_CASE("TheInstalledProgramSaysItsVersionAndRunsFromAnotherFolder") {
+  const TempDir dir;
+  const fs::path prefix = dir.path / "prefix";
+  const std::string install = "'" LAGRAIN_CMAKE "' --install '" LAGRAIN_BUILD_DIR "' --prefix '" + prefix.string() +
+                              "' >'" + (dir.path / "io" / "install.txt").string() + "' 2>&1";
+  REQUIRE(std::system(install.c_str()) == 0);
+  const fs::path program = prefix / "bin" / "lagrain";
+  REQUIRE(fs::exists(program));
+  // From a folder that is neither the source nor the build tree, with the scene given by its full path.
+  const fs::path elsewhere = dir.path / "elsewhere";
+  fs::create_directories(elsewhere);
+  const auto in_elsewhere = [&](const std::string& args) {
+    const std::string command = "cd '" + elsewhere.string() + "' && '" + program.string() + "' " + args +
+                                " >../io/stdout.txt 2>../io/stderr.txt </dev/null";
+    const int raw = std::system(command.c_str());
+    return Run{WIFEXITED(raw) ? WEXITSTATUS(raw) : -1, read(dir.path / "io" / "stdout.txt"), read(dir.path / "io" / "stderr.txt")};
+  };
+  const Run version = in_elsewhere("--version");
+  INFO(version.err);
+  CHECK(version.status == 0);
+  CHECK(version.out.rfind("lagrain " LAGRAIN_PROJECT_VERSION, 0) == 0);
+  if (fs::exists(fs::path(LAGRAIN_SOURCE_DIR) / ".git")) CHECK_THAT(version.out, Contains("(commit "));
+  const Run run = in_elsewhere("run '" LAGRAIN_SOURCE_DIR "/gallery/shear-square.toml' --out out");
+  INFO(run.err);
+  CHECK(run.status == 0);
+  CHECK(fs::exists(elsewhere / "out" / "frames" / "step-00020.png"));  // rendered, with its font
+}

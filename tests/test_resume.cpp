@@ -11,6 +11,7 @@
 #include <cstdlib>
 #include <filesystem>
 #include <fstream>
+#include <map>
 #include <sstream>
 #include <string>
 #include <thread>
@@ -130,23 +131,78 @@ TEST_CASE("AKilledRunResumedWritesWhatTheUninterruptedRunWrites") {
     const int status = interrupt_run(scene, out, at, SIGKILL);
     REQUIRE(WIFSIGNALED(status));
     require_whole(out);
+    // At once: the kernel dropped the killed run's lock on the folder with the process.
     REQUIRE(app::run(scene.string(), out.string(), {.quiet = true, .resume = true}) == 0);
     require_same_run(dir / "whole", out);
     require_no_temporaries(out);
   }
 }
 
-TEST_CASE("CtrlCStopsAfterTheCurrentStepAndTheRunCanBeResumed") {
+TEST_CASE("CtrlCOrSigtermStopsAfterTheCurrentStepAndTheRunCanBeResumed") {
   const fs::path dir = jammed_band_run("resume-int"), scene = dir / "scene.toml";
-  const int status = interrupt_run(scene, dir / "stopped", 40, SIGINT);
+  for (const int sig : {SIGINT, SIGTERM}) {
+    INFO("signal " << sig);
+    const fs::path out = dir / (sig == SIGINT ? "stopped-int" : "stopped-term");
+    const int status = interrupt_run(scene, out, 40, sig);
+    REQUIRE(WIFEXITED(status));
+    REQUIRE(WEXITSTATUS(status) == 1);  // stopped early, said why, kept everything
+    require_whole(out);
+    REQUIRE(read(out / "summary.txt").find("stopped at lambda = ") != std::string::npos);
+    REQUIRE(fs::exists(out / "path.png"));  // the charts are drawn as after a whole run
+    REQUIRE(app::run(scene.string(), out.string(), {.quiet = true, .resume = true}) == 0);
+    require_same_run(dir / "whole", out);
+    require_no_temporaries(out);
+  }
+}
+
+TEST_CASE("ASecondRunOrResumeIntoAFolderInUseIsRefusedAndTheFirstCompletesWhole") {
+  const fs::path dir = jammed_band_run("resume-busy"), scene = dir / "scene.toml";
+  const fs::path out = dir / "first", err = dir / "second.txt";
+  const int status = act_on_run(scene, out, 20, [&](pid_t first) {
+    // Held still, the first run is certainly alive and holding its folder while the others try.
+    REQUIRE(kill(first, SIGSTOP) == 0);
+    int stopped = 0;
+    REQUIRE(waitpid(first, &stopped, WUNTRACED) == first);  // stopped, every thread: its files stay as they are
+    REQUIRE(WIFSTOPPED(stopped));
+    const auto before = testing::snapshot(out);
+    for (const bool resume : {false, true}) {
+      INFO("resume " << resume);
+      std::vector<std::string> args{LAGRAIN_BINARY, "run", scene.string(), "--out", out.string()};
+      if (resume) args.push_back("--resume");
+      int second = 0;
+      waitpid(spawn(args, err.string()), &second, 0);
+      REQUIRE(WIFEXITED(second));
+      CHECK(WEXITSTATUS(second) == 2);
+      const std::string message = read(err);
+      INFO(message);
+      CHECK(std::count(message.begin(), message.end(), '\n') == 1);
+      CHECK(message.find(out.string() + " is in use by process " + std::to_string(first)) != std::string::npos);
+      CHECK(testing::snapshot(out) == before);  // nothing of the first run's touched
+    }
+    REQUIRE(kill(first, SIGCONT) == 0);
+  });
   REQUIRE(WIFEXITED(status));
-  REQUIRE(WEXITSTATUS(status) == 1);  // stopped early, said why, kept everything
-  require_whole(dir / "stopped");
-  REQUIRE(fs::exists(dir / "stopped" / "summary.txt"));
-  REQUIRE(read(dir / "stopped" / "summary.txt").find("stopped") != std::string::npos);
-  REQUIRE(app::run(scene.string(), (dir / "stopped").string(), {.quiet = true, .resume = true}) == 0);
-  require_same_run(dir / "whole", dir / "stopped");
-  require_no_temporaries(dir / "stopped");
+  REQUIRE(WEXITSTATUS(status) == 0);
+  require_same_run(dir / "whole", out);  // every row and state whole, as if alone
+}
+
+TEST_CASE("EveryCommandRefusesAFolderAnotherHoldsWithExit2AndTouchesNothing") {
+  const testing::TempDir dir;
+  const auto scene = dir.write("s.toml", "[grains]\nnx = 4\n[[constraint]]\nselect = 'left'\nux = 0\nuy = 0\nrotation = 0\n"
+                                         "[[constraint]]\nselect = 'right'\nux = 0.1\n[render]\nframes = false\n");
+  const auto target = dir.write("t.csv", "lambda,reaction\n0.5,1\n1,2\n");
+  const fs::path out = dir.path / "out";
+  REQUIRE(app::run(scene.string(), out.string(), {.quiet = true}) == 0);
+  const io::FolderLock held(out);  // another open lock, as another process's would be
+  const auto before = testing::snapshot(out);
+  CHECK(app::run(scene.string(), out.string(), {.quiet = true}) == 2);
+  CHECK(app::run(scene.string(), out.string(), {.quiet = true, .resume = true}) == 2);
+  CHECK(app::diagram(scene.string(), out.string(), {.frames = false, .quiet = true}) == 2);
+  CHECK(app::sweep({.template_file = scene.string(), .sets = {"interactions.a=1,2"}, .out_dir = out.string(),
+                    .program = LAGRAIN_BINARY, .quiet = true}) == 2);
+  CHECK(app::fit({.scene_file = scene.string(), .target_file = target.string(), .out_dir = out.string(), .quiet = true}) == 2);
+  CHECK(testing::snapshot(out) == before);
+  REQUIRE_THROWS_AS(io::FolderLock(out), io::FolderBusy);
 }
 
 TEST_CASE("AWriteThatFailsMidRunStopsWithItsErrorKeepsWhatWasWrittenAndTheMendedFolderResumes") {

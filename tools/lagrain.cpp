@@ -8,12 +8,14 @@
 //   lagrain diagram SCENE.toml --out DIR [--no-frames] [--max-branches N]   the whole bifurcation diagram
 //   lagrain sweep TEMPLATE --set KEY=V1,V2 ... --out DIR [--jobs N] [--resume] [--chart Y:X]
 //   lagrain fit SCENE --target CURVE.csv --params a,b,c --out DIR   constants fitted to a curve
+//   lagrain --version                                the version, and the commit it was built from
 // Exit status: 0 path reached lambda_end; 1 the solve stopped early (converged steps kept);
 // 2 invalid scene or command line (nothing written).
 #include <CLI/CLI.hpp>
 #include <cstdio>
 #include <filesystem>
 #include <string>
+#include "version.h"  // generated at every build (cmake/version.cmake)
 import lagrain.app;
 
 using namespace lagrain;
@@ -22,6 +24,8 @@ int main(int argc, char** argv) {
   // 1. Parse the command line.
   CLI::App cli{"lagrain: equilibrium paths of cohesive granular membranes (rigid rotating discs)"};
   cli.require_subcommand(1);
+  cli.set_version_flag("--version", std::string("lagrain ") + LAGRAIN_VERSION +
+                                        (*LAGRAIN_COMMIT ? std::string(" (commit ") + LAGRAIN_COMMIT + ")" : ""));
   // One line, like every other error of this program (CLI11 would add a second one).
   cli.failure_message([](const CLI::App*, const CLI::Error& e) {
     return "lagrain: " + std::string(e.what()) + " (see lagrain --help)\n";
@@ -120,6 +124,11 @@ int main(int argc, char** argv) {
     std::error_code ec;  // the runs are children of this very program
     wp_options.program = std::filesystem::read_symlink("/proc/self/exe", ec).string();
     if (ec) wp_options.program = argv[0];
+    // Outside the source tree, an installed lagrain's peers are beside it (cmake --install).
+    const auto installed = std::filesystem::path(wp_options.program).parent_path() / "../share/lagrain/peers";
+    if (wp->count("--peers-dir") == 0 && !std::filesystem::exists(wp_options.peers_dir, ec) &&
+        std::filesystem::exists(installed, ec))
+      wp_options.peers_dir = installed.lexically_normal().string();
     return app::work_precision_sizes(wp_options);
   }
   if (*wp && !wp_options.peers.empty()) {

@@ -27,7 +27,8 @@ namespace lagrain::app {
 namespace {
 
 std::atomic<bool> interrupted{false};
-extern "C" void on_sigint(int) { interrupted = true; }
+// SIGINT (Ctrl-C) and SIGTERM (kill, a batch system) alike: stop after the step, summary and charts written.
+extern "C" void on_stop(int) { interrupted = true; }
 
 }  // namespace
 
@@ -38,6 +39,19 @@ void error_line(const std::string& what) {
   for (const unsigned char c : what)
     line += c == '\n' ? std::string("\\n") : c < 0x20 || c == 0x7f ? fmt::format("\\x{:02x}", c) : std::string(1, char(c));
   std::fprintf(stderr, "lagrain: %s\n", line.c_str());
+}
+
+int lock_folder(const fs::path& dir, io::FolderLock& lock) {
+  try {
+    lock = io::FolderLock(dir);
+    return 0;
+  } catch (const io::FolderBusy& e) {
+    error_line(e.what());
+    return 2;
+  } catch (const std::exception& e) {
+    error_line(e.what());
+    return 1;
+  }
 }
 
 namespace {
@@ -100,20 +114,23 @@ int run_here(const std::string& scene_file, const std::string& out_dir, const Ru
   const bool frames = sc.render.frames && options.frames;
   const bool vtk = sc.output.vtk || options.vtk;
   linalg::use_threads(options.threads > 0 ? options.threads : sc.path.threads);
+  // Relaxation keeps no checkpoint: each lambda's FIRE run starts from the last state anyway.
+  if (options.resume && sc.path.method == scene::Method::relax) {
+    error_line(fmt::format("--resume: {}: method = \"relax\" keeps no checkpoint; run the scene again without --resume",
+                           sc.file.string()));
+    return 2;
+  }
+  const fs::path dir = out_dir;
+  if (options.resume && !fs::exists(dir / "scene.toml")) {
+    error_line(fmt::format("--resume: {} holds no run to resume (no scene.toml)", dir.string()));
+    return 2;
+  }
+  // One run per folder, taken before anything in it is read or written: a live run's files are its own.
+  io::FolderLock lock;
+  if (const int status = lock_folder(dir, lock)) return status;
   // A resumed run must be the same scene: the folder's copy of it says.
   continuation::Checkpoint checkpoint;
   if (options.resume) {
-    const fs::path dir = out_dir;
-    // Relaxation keeps no checkpoint: each lambda's FIRE run starts from the last state anyway.
-    if (sc.path.method == scene::Method::relax) {
-      error_line(fmt::format("--resume: {}: method = \"relax\" keeps no checkpoint; run the scene again without --resume",
-                             sc.file.string()));
-      return 2;
-    }
-    if (!fs::exists(dir / "scene.toml")) {
-      error_line(fmt::format("--resume: {} holds no run to resume (no scene.toml)", dir.string()));
-      return 2;
-    }
     try {
       if (io::read_all(dir / "scene.toml") != io::read_all(sc.file)) {
         error_line(fmt::format("--resume: {} holds a run of another scene ({} differs from {})", dir.string(),
@@ -130,7 +147,8 @@ int run_here(const std::string& scene_file, const std::string& out_dir, const Ru
 
   // 2. Trace the path, writing each converged step as it comes.
   const bool tty = !quiet && isatty(STDERR_FILENO);
-  std::signal(SIGINT, on_sigint);
+  std::signal(SIGINT, on_stop);
+  std::signal(SIGTERM, on_stop);
   try {
     output::RunWriter writer = options.resume ? output::RunWriter(out_dir, model, checkpoint.step)
                                               : output::RunWriter(out_dir, model, io::read_all(sc.file));

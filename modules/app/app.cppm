@@ -11,6 +11,7 @@ import lagrain.scene;
 import lagrain.assembly;
 import lagrain.continuation;
 import lagrain.linalg;
+import lagrain.io;
 
 export namespace lagrain::app {
 
@@ -199,6 +200,9 @@ std::vector<TimedRun> run_yade(const WorkPrecisionOptions& options, const std::f
 
 // "lagrain: WHAT" on stderr: the one line of a failure.
 void error_line(const std::string& what);
+// Takes `lock` on the folder a command writes (creating it): 0, or after its one line the exit
+// status, 2 when another command holds the folder (nothing in it touched), 1 when it cannot be made.
+int lock_folder(const std::filesystem::path& dir, io::FolderLock& lock);
 // Reads the scene and builds its model; on any failure prints its one line and returns false (exit 2).
 bool load(const std::string& scene_file, scene::Scene& sc, assembly::Model& model);
 

@@ -22,6 +22,7 @@ import lagrain.linalg;
 import lagrain.continuation;
 import lagrain.output;
 import lagrain.render;
+import lagrain.io;
 
 namespace fs = std::filesystem;
 
@@ -81,6 +82,7 @@ bool near(const assembly::Model& m, const Point& p, const std::vector<double>& u
 Traced trace_branch(const fs::path& dir, const scene::Scene& sc, const scene::PathOptions& path,
                     const assembly::Model& model, const std::string& scene_text, const Branch& b,
                     std::vector<Point>& known, std::vector<Point>& arrivals, bool frames, bool tty) {
+  const io::FolderLock lock(dir);  // each branch an ordinary run folder, locked as `run` locks its own
   output::RunWriter writer(dir, model, scene_text);
   Traced t;
   bool rejoined = false;
@@ -197,10 +199,11 @@ int diagram(const std::string& scene_file, const std::string& out_dir, const Dia
   const bool tty = !options.quiet && isatty(STDERR_FILENO);
   scene::PathOptions path = sc.path;
   path.branch = scene::Branch::stay;  // every branch stays on itself; the diagram takes the new ones
+  io::FolderLock lock;
+  if (const int status = lock_folder(out_dir, lock)) return status;
 
   // 2. The primary path, then both halves of every new branch met, breadth first.
   try {
-    fs::create_directories(out_dir);
     std::vector<Point> known, arrivals;
     std::vector<Branch> done;
     std::vector<Traced> traced;

@@ -18,6 +18,7 @@ module;
 module lagrain.app;
 import lagrain.scene;
 import lagrain.output;
+import lagrain.io;
 import lagrain.render;
 
 namespace fs = std::filesystem;
@@ -162,6 +163,8 @@ int fit(const FitOptions& o) {
     error_line(e.what());
     return 2;
   }
+  io::FolderLock lock;  // taken before the solve, so a second fit into DIR is refused at once
+  if (const int status = lock_folder(o.out_dir, lock)) return status;
   const std::vector<double> start = p;
   const std::size_t n = p.size(), m = target.lambda.size();
 

@@ -23,6 +23,7 @@ module;
 #include <map>
 #include <sstream>
 #include <string>
+#include <utility>
 #include <vector>
 #include <fmt/format.h>
 #include <fmt/ranges.h>
@@ -30,6 +31,7 @@ module;
 module lagrain.app;
 import lagrain.scene;
 import lagrain.output;
+import lagrain.io;
 
 namespace fs = std::filesystem;
 
@@ -164,7 +166,7 @@ pid_t launch(const std::string& program, const fs::path& scene_file, const fs::p
 }
 
 volatile sig_atomic_t sweep_interrupted = 0;
-extern "C" void on_sweep_sigint(int) { sweep_interrupted = 1; }
+extern "C" void on_sweep_stop(int) { sweep_interrupted = 1; }  // SIGINT or SIGTERM
 
 }  // namespace
 
@@ -241,6 +243,8 @@ int sweep(const SweepOptions& o) {
   header.insert(header.end(), sweep_columns.begin(), sweep_columns.end());
   const std::string header_line = fmt::format("{}", fmt::join(header, ","));
   std::map<std::string, std::string> rows;  // run name -> its row
+  io::FolderLock lock;  // held to the end: one sweep per folder (its runs lock their own)
+  if (const int status = lock_folder(dir, lock)) return status;
   try {
     fs::create_directories(dir / "scenes");
     fs::create_directories(dir / "logs");
@@ -279,9 +283,12 @@ int sweep(const SweepOptions& o) {
   double run_seconds = 0;
   const auto t0 = Clock::now();
   sweep_interrupted = 0;
-  struct sigaction sa{}, old_sa{};
-  sa.sa_handler = on_sweep_sigint;
+  struct sigaction sa{}, old_sa{}, old_term{};
+  sa.sa_handler = on_sweep_stop;
   sigaction(SIGINT, &sa, &old_sa);
+  sigaction(SIGTERM, &sa, &old_term);
+  const auto restore = [&] { sigaction(SIGINT, &old_sa, nullptr), sigaction(SIGTERM, &old_term, nullptr); };
+  bool passed_on = false;  // the stop has been sent to the running children
   std::size_t next = 0;
   std::vector<char> resumed(runs.size(), 0);  // 1: run with --resume, 2: that failed, run afresh
   try {
@@ -297,6 +304,9 @@ int sweep(const SweepOptions& o) {
         running[pid] = {r, Clock::now()};
       }
       if (running.empty()) break;
+      // Ctrl-C reaches the whole process group, a SIGTERM only the sweep: its runs stop too, and resume.
+      if (sweep_interrupted && !std::exchange(passed_on, true))
+        for (const auto& [child, _] : running) kill(child, SIGTERM);
       int status = 0;
       const pid_t pid = waitpid(-1, &status, 0);
       if (pid < 0) {
@@ -329,12 +339,12 @@ int sweep(const SweepOptions& o) {
                      std::chrono::duration<double>(Clock::now() - t0).count());
     }
   } catch (const std::exception& e) {
-    sigaction(SIGINT, &old_sa, nullptr);
+    restore();
     for (const auto& [pid, _] : running) kill(pid, SIGINT), waitpid(pid, nullptr, 0);
     error_line(e.what());
     return 1;
   }
-  sigaction(SIGINT, &old_sa, nullptr);
+  restore();
   if (tty) std::fprintf(stderr, "\n");
   write_csv();
   const double wall = std::chrono::duration<double>(Clock::now() - t0).count();
@@ -367,7 +377,7 @@ int sweep(const SweepOptions& o) {
                 "runs, %d jobs; %s\n", runs.size(), skipped, failed, wall, run_seconds, jobs,
                 (dir / "sweep.csv").c_str());
   if (sweep_interrupted) {
-    error_line("sweep: stopped (Ctrl-C); --resume goes on");
+    error_line("sweep: stopped (Ctrl-C or SIGTERM); --resume goes on");
     return 1;
   }
   return failed ? 1 : 0;

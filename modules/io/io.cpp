@@ -1,5 +1,10 @@
 // lagrain.io implementation: stdio writes with every error checked, the rename, the CSV split.
 module;
+#include <fcntl.h>
+#include <sys/file.h>
+#include <sys/stat.h>
+#include <sys/sysmacros.h>
+#include <unistd.h>
 #include <algorithm>
 #include <cerrno>
 #include <condition_variable>
@@ -19,6 +24,7 @@ module;
 #include <string>
 #include <string_view>
 #include <system_error>
+#include <utility>
 #include <vector>
 #include <fmt/format.h>
 module lagrain.io;
@@ -135,6 +141,62 @@ void remove_temporaries(const fs::path& dir) {
   for (auto it = fs::recursive_directory_iterator(dir, ec); !ec && it != fs::recursive_directory_iterator(); it.increment(ec))
     if (it->path().extension() == ".tmp" && it->is_regular_file(ec)) found.push_back(it->path());
   for (const auto& f : found) fs::remove(f, ec);
+}
+
+namespace {
+
+// The process holding a flock on the file of `fd`, from /proc/locks (which names it by device and
+// inode), with its command line; "another process" when the kernel does not say.
+std::string lock_holder(int fd) {
+  struct stat st {};
+  if (fstat(fd, &st) != 0) return "another process";
+  const std::string inode = fmt::format("{:02x}:{:02x}:{}", major(st.st_dev), minor(st.st_dev), st.st_ino);
+  std::ifstream locks("/proc/locks");
+  for (std::string line; std::getline(locks, line);) {
+    std::istringstream fields(line);
+    std::string number, kind, mode, access, pid, where;
+    fields >> number >> kind;
+    if (kind == "->") continue;  // a waiter, not the holder
+    fields >> mode >> access >> pid >> where;
+    if (kind != "FLOCK" || where != inode) continue;
+    std::string command;
+    std::ifstream cmdline("/proc/" + pid + "/cmdline", std::ios::binary);
+    for (std::string arg; std::getline(cmdline, arg, '\0');) command += (command.empty() ? "" : " ") + arg;
+    return command.empty() ? fmt::format("process {}", pid) : fmt::format("process {} ({})", pid, command);
+  }
+  return "another process";
+}
+
+}  // namespace
+
+FolderLock::FolderLock(const fs::path& dir) {
+  std::error_code ec;
+  fs::create_directories(dir, ec);
+  if (ec) throw std::runtime_error(fmt::format("cannot create {}: {}", dir.string(), ec.message()));
+  const fs::path file = dir / lock_file;
+  fd_ = open(file.c_str(), O_RDONLY | O_CREAT | O_CLOEXEC, 0644);
+  if (fd_ < 0) throw std::runtime_error(fmt::format("cannot open {}: {}", file.string(), std::strerror(errno)));
+  if (flock(fd_, LOCK_EX | LOCK_NB) == 0) return;
+  const int why = errno;
+  const std::string holder = why == EWOULDBLOCK ? lock_holder(fd_) : "";
+  close(fd_);
+  fd_ = -1;
+  if (why != EWOULDBLOCK) throw std::runtime_error(fmt::format("cannot lock {}: {}", file.string(), std::strerror(why)));
+  throw FolderBusy(fmt::format("{} is in use by {}; wait for it to end or choose another folder", dir.string(), holder));
+}
+
+FolderLock::FolderLock(FolderLock&& other) noexcept : fd_(std::exchange(other.fd_, -1)) {}
+
+FolderLock& FolderLock::operator=(FolderLock&& other) noexcept {
+  if (this != &other) {
+    if (fd_ >= 0) close(fd_);
+    fd_ = std::exchange(other.fd_, -1);
+  }
+  return *this;
+}
+
+FolderLock::~FolderLock() {
+  if (fd_ >= 0) close(fd_);  // closing the last descriptor of the open file releases the flock
 }
 
 std::string read_all(const fs::path& file) {

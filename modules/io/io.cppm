@@ -7,6 +7,7 @@ module;
 #include <filesystem>
 #include <functional>
 #include <memory>
+#include <stdexcept>
 #include <string>
 #include <string_view>
 #include <vector>
@@ -43,6 +44,30 @@ class Background {
 // Removes the temporaries (*.tmp) write_atomic leaves when the process is killed between writing and
 // renaming; they are never a file of the run, so a fresh or resumed run sweeps them away first.
 void remove_temporaries(const std::filesystem::path& dir);
+
+// One command per folder: an advisory lock (flock) on DIR/.lock, held while the object lives. The
+// kernel drops it when the process dies, so a killed run never leaves a stale lock; the file itself
+// stays, empty, and is never written.
+class FolderBusy : public std::runtime_error {
+ public:
+  using std::runtime_error::runtime_error;
+};
+class FolderLock {
+ public:
+  FolderLock() = default;  // holds nothing
+  // Creates dir (and its parents) if needed, then locks it without waiting. Throws FolderBusy
+  // ("DIR is in use by process PID (its command line)") when another lock holds it, in this process
+  // or another, and std::runtime_error naming the path when the folder or file cannot be made.
+  explicit FolderLock(const std::filesystem::path& dir);
+  FolderLock(FolderLock&& other) noexcept;
+  FolderLock& operator=(FolderLock&& other) noexcept;
+  ~FolderLock();
+
+ private:
+  int fd_ = -1;
+};
+// The lock file's name in a locked folder.
+inline constexpr std::string_view lock_file = ".lock";
 
 // The whole file; throws std::runtime_error naming it if it cannot be read (or is a directory).
 std::string read_all(const std::filesystem::path& file);
