@@ -1,4 +1,7 @@
 #include <catch2/catch.hpp>
+#include <toml++/toml.h>
+
+#include <algorithm>
 
 #include <array>
 #include <filesystem>
@@ -40,6 +43,14 @@ void check_errors(const std::vector<std::pair<std::string, std::string>>& cases)
 }
 
 using lagrain::testing::TempDir;
+
+// "valid keys: ..." of a section, from the keys table the reader allows.
+std::string valid(const std::string& section) {
+  std::string names;
+  for (const Key& k : scene_keys())
+    if (k.section == section) names += (names.empty() ? "" : ", ") + k.name;
+  return "valid keys: " + names;
+}
 
 const std::string example_scene = R"(title = "In-plane shear of a square-packed membrane"
 [grains]
@@ -181,7 +192,8 @@ TEST_CASE("RelaxKeysParse") {
   check_errors({
       {"[path]\nrelax_tolerance = 'tight'", "test.toml:2: key 'path.relax_tolerance': expected a number, got a string"},
       {"[path]\nrelax_max_iterations = 1e4", "test.toml:2: key 'path.relax_max_iterations': expected an integer, got a float"},
-      {"[path]\nrelax_tolerence = 1e-6", "test.toml:2: unknown key 'path.relax_tolerence' (did you mean 'relax_tolerance'?)"},
+      {"[path]\nrelax_tolerence = 1e-6",
+       "test.toml:2: unknown key 'path.relax_tolerence' (did you mean 'relax_tolerance'? " + valid("[path]") + ")"},
       {"[failure]\nstretch = 0.1\n[path]\nmethod = 'relax'",
        "test.toml:4: key 'path.method': \"relax\" does not model [failure]; use \"riks\" or \"newton\""},
   });
@@ -200,19 +212,50 @@ TEST_CASE("SyntaxErrorNamesLine") {
   CHECK_THAT(error_of("[grains]\nnx = = 3\n"), Catch::StartsWith("test.toml:2: TOML syntax error: "));
 }
 
-TEST_CASE("UnknownKeySuggestsNearest") {
+TEST_CASE("UnknownKeySuggestsNearestAndListsTheKeysOfItsTable") {
   check_errors({
-      {"[grains]\nradious = 0.5", "test.toml:2: unknown key 'grains.radious' (did you mean 'radius'?)"},
-      {"[[constraint]]\nselect = 'all'\nuxx = 1", "test.toml:3: unknown key 'constraint[1].uxx' (did you mean 'ux'?)"},
-      {"[interactions.scatter]\nseeed = 3", "test.toml:2: unknown key 'interactions.scatter.seeed' (did you mean 'seed'?)"},
-      {"titel = 'x'", "test.toml:1: unknown key 'titel' (did you mean 'title'?)"},
-      {"[grains]\nny = 2\nzeta = 1\nalpha = 1", "test.toml:3: unknown key 'grains.zeta' (valid keys: lattice, nx, ny, radius, file, contact_tolerance)"},
+      {"[grains]\nradious = 0.5", "test.toml:2: unknown key 'grains.radious' (did you mean 'radius'? " + valid("[grains]") + ")"},
+      {"[[constraint]]\nselect = 'all'\nuxx = 1",
+       "test.toml:3: unknown key 'constraint[1].uxx' (did you mean 'ux'? " + valid("[[constraint]]") + ")"},
+      {"[interactions.scatter]\nseeed = 3",
+       "test.toml:2: unknown key 'interactions.scatter.seeed' (did you mean 'seed'? " + valid("[interactions.scatter]") + ")"},
+      {"titel = 'x'", "test.toml:1: unknown key 'titel' (did you mean 'title'? " + valid("") + ")"},
+      {"[grains]\nny = 2\nzeta = 1\nalpha = 1", "test.toml:3: unknown key 'grains.zeta' (" + valid("[grains]") + ")"},
   });
+  CHECK(valid("[grains]") == "valid keys: lattice, nx, ny, radius, file, contact_tolerance");
 }
 
 TEST_CASE("UnknownKeyFarFromAnyListsValidKeys") {
   CHECK(error_of("[render]\nresolution = 3") ==
         "test.toml:2: unknown key 'render.resolution' (valid keys: frames, color, width, height)");
+}
+
+TEST_CASE("TheKeysTableIsWhatTheReaderAllowsAndHoldsEveryGalleryKey") {
+  // Every key of every gallery scene, as (section, key), is a line of the table.
+  std::vector<std::string> used;
+  const auto walk = [&](const auto& self, const toml::table& t, const std::string& section) -> void {
+    for (auto&& [key, node] : t) {
+      used.push_back(section + " " + std::string(key.str()));
+      if (const auto* sub = node.as_table()) self(self, *sub, "[" + (section.empty() ? "" : section.substr(1, section.size() - 2) + ".") + std::string(key.str()) + "]");
+      if (const auto* array = node.as_array(); array && array->is_array_of_tables())
+        for (const auto& item : *array) self(self, *item.as_table(), "[[" + std::string(key.str()) + "]]");
+    }
+  };
+  int scenes = 0;
+  for (const auto& e : fs::directory_iterator(fs::path(LAGRAIN_SOURCE_DIR) / "gallery"))
+    if (e.path().extension() == ".toml") walk(walk, toml::parse_file(e.path().string()), ""), ++scenes;
+  REQUIRE(scenes >= 9);
+  for (const auto& u : used) {
+    INFO(u);
+    CHECK(std::ranges::any_of(scene_keys(), [&](const Key& k) { return k.section + " " + k.name == u; }));
+  }
+  // Each line complete, each (section, key) once.
+  for (const Key& k : scene_keys()) {
+    INFO(k.section << " " << k.name);
+    CHECK(!k.type.empty());
+    CHECK(!k.meaning.empty());
+    CHECK(std::ranges::count_if(scene_keys(), [&](const Key& o) { return o.section == k.section && o.name == k.name; }) == 1);
+  }
 }
 
 TEST_CASE("WrongTypeNamesExpectedAndGot") {

@@ -8,6 +8,7 @@
 //   lagrain diagram SCENE.toml --out DIR [--no-frames] [--max-branches N]   the whole bifurcation diagram
 //   lagrain sweep TEMPLATE --set KEY=V1,V2 ... --out DIR [--jobs N] [--resume] [--chart Y:X]
 //   lagrain fit SCENE --target CURVE.csv --params a,b,c --out DIR   constants fitted to a curve
+//   lagrain keys [--markdown]                        every scene key: type, default, meaning, allowed values
 //   lagrain --version                                the version, and the commit it was built from
 // Exit status: 0 path reached lambda_end; 1 the solve stopped early (converged steps kept);
 // 2 invalid scene or command line (nothing written).
@@ -17,6 +18,7 @@
 #include <string>
 #include "version.h"  // generated at every build (cmake/version.cmake)
 import lagrain.app;
+import lagrain.scene;
 
 using namespace lagrain;
 
@@ -107,10 +109,17 @@ int main(int argc, char** argv) {
   fit->add_option("--out", fit_options.out_dir, "folder for fit.csv, fit.txt and fit.png")->required();
   fit->add_option("--max-iterations", fit_options.max_iterations, "Levenberg-Marquardt iterations at most")
       ->capture_default_str()->check(CLI::PositiveNumber);
+  auto* keys = cli.add_subcommand("keys", "print every scene key: its table, type, default, meaning and allowed values");
+  bool keys_markdown = false;
+  keys->add_flag("--markdown", keys_markdown, "as one Markdown table (the one docs/keys.md holds)");
   try {
     cli.parse(argc, argv);
   } catch (const CLI::ParseError& e) {
     return cli.exit(e) == 0 ? 0 : 2;
+  }
+  if (*keys) {
+    std::fputs(scene::keys_text(keys_markdown).c_str(), stdout);
+    return 0;
   }
   if (!*run && !*bench)
     if (const int refused = app::one_process(cli.get_subcommands().front()->get_name())) return refused;

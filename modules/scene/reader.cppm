@@ -41,6 +41,14 @@ std::string_view name_of(const Choice<E> (&choices)[N], E value) {
   return std::ranges::find(choices, value, &Choice<E>::value)->name;
 }
 
+// "\"a\", \"b\", \"c\"": the spellings of a choice, as messages and the keys table list them.
+template <class E, std::size_t N>
+std::string quoted_names(const Choice<E> (&choices)[N]) {
+  std::string names;
+  for (const auto& c : choices) names += fmt::format("{}\"{}\"", names.empty() ? "" : ", ", c.name);
+  return names;
+}
+
 std::string_view type_name(const toml::node& node) {
   switch (node.type()) {
     case toml::node_type::table: return "a table";
@@ -103,9 +111,7 @@ class Value {
   E choice(const Choice<E> (&choices)[N]) const {
     const std::string s = string();
     if (const auto* c = std::ranges::find(choices, s, &Choice<E>::name); c != std::end(choices)) return c->value;
-    std::string valid;
-    for (const auto& c : choices) valid += fmt::format("{}\"{}\"", valid.empty() ? "" : ", ", c.name);
-    fail(fmt::format("must be one of {}, got \"{}\"", valid, s));
+    fail(fmt::format("must be one of {}, got \"{}\"", quoted_names(choices), s));
   }
   // Array items, named "KEY[1]", "KEY[2]", ...
   std::vector<Value> elements() const {
@@ -146,8 +152,9 @@ class Table {
     fail_at(file_, table_->source().begin.line, fmt::format("{}: {}", name_, what));
   }
 
-  // Reports the unknown key that comes first in the file, since tables iterate in key order.
-  void allow(std::initializer_list<std::string_view> valid) const {
+  // Reports the unknown key that comes first in the file, since tables iterate in key order; `valid`
+  // are the keys of the table's section in the keys table (scene_keys()), and the message lists them.
+  void allow(const std::vector<std::string_view>& valid) const {
     const toml::key* unknown = nullptr;
     for (auto&& [key, node] : *table_)
       if (std::ranges::find(valid, key.str()) == valid.end() &&
@@ -158,9 +165,9 @@ class Table {
     const auto distance = [&](std::string_view v) { return edit_distance(k, v); };
     const std::string_view nearest = std::ranges::min(valid, {}, distance);
     const std::size_t d = distance(nearest);
-    const std::string hint = d <= 2 && d < k.size() ? fmt::format("did you mean '{}'?", nearest)
-                                                    : fmt::format("valid keys: {}", fmt::join(valid, ", "));
-    fail_at(file_, unknown->source().begin.line, fmt::format("unknown key '{}' ({})", qualified(k), hint));
+    const std::string hint = d <= 2 && d < k.size() ? fmt::format("did you mean '{}'? ", nearest) : "";
+    fail_at(file_, unknown->source().begin.line,
+            fmt::format("unknown key '{}' ({}valid keys: {})", qualified(k), hint, fmt::join(valid, ", ")));
   }
 
   std::optional<Value> get(std::string_view key) const {

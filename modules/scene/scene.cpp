@@ -59,6 +59,165 @@ constexpr Choice<bool FailureScatter::*> failure_scatter_fields[] = {
     {"bend", &FailureScatter::bend}, {"energy", &FailureScatter::energy}};
 constexpr Choice<bool> stretch_signs[] = {{"tension", false}, {"both", true}};
 
+// A default as a scene writes it: shortest round trip, exponents without padding ("1e-6").
+std::string text(double v) {
+  std::string s = fmt::format("{}", v);
+  for (const auto& [padded, plain] : {std::pair{"e-0", "e-"}, std::pair{"e+0", "e"}, std::pair{"e+", "e"}})
+    if (const auto at = s.find(padded); at != std::string::npos) s.replace(at, std::strlen(padded), plain);
+  return s;
+}
+std::string text(int v) { return std::to_string(v); }
+std::string text(bool v) { return v ? "true" : "false"; }
+template <class E, std::size_t N>
+std::string text(const Choice<E> (&choices)[N], E value) { return fmt::format("\"{}\"", name_of(choices, value)); }
+template <class E, std::size_t N>
+std::string one_of(const Choice<E> (&choices)[N]) { return "one of " + quoted_names(choices); }
+
+// The keys table: one line per key, its default taken from the code's own default options.
+std::vector<Key> make_keys() {
+  const GrainsOptions g;
+  const InteractionOptions i;
+  const Scatter sc;
+  const PathOptions p;
+  const RenderOptions r;
+  const OutputOptions o;
+  const ContactOptions c;
+  constexpr std::string_view none = "none";
+  const std::string selection = one_of(select_kinds) +
+      ": \"bottom\"/\"top\"/\"left\"/\"right\" the grains whose reference centre lies within half its radius of "
+      "the extreme y/x, \"ids\" and \"box\" by the key of that name";
+  std::vector<Key> keys = {
+      {"", "title", "string", "\"\"", "free text: the title of the frames and charts", "any"},
+      {"", "grains", "table", "", "the packing: where the grains are and how large", ""},
+      {"", "interactions", "table", "", "the constants of every pair (eq. 4)", ""},
+      {"", "failure", "table", "off", "interactions that break for good when a measure reaches its threshold", ""},
+      {"", "contact", "table", "on", "frictionless unilateral contact of grains no intact interaction joins", ""},
+      {"", "constraint", "array of tables", "none", "prescribed components, each value * lambda", ""},
+      {"", "load", "array of tables", "none", "external forces and moments, each value * lambda", ""},
+      {"", "path", "table", "", "how the equilibrium path is traced", ""},
+      {"", "render", "table", "", "the frames and charts of the run", ""},
+      {"", "output", "table", "", "extra files of the run folder", ""},
+
+      {"[grains]", "lattice", "string", text(lattices, g.lattice),
+       "\"square\": x = 2 r i, y = 2 r j; \"hexagonal\": x = 2 r i + (j odd ? r : 0), y = sqrt(3) r j; id j * nx + i; "
+       "\"file\": a packing file", one_of(lattices)},
+      {"[grains]", "nx", "integer", text(g.nx), "grains per row (not with \"file\")", ">= 1, nx * ny <= 5e7"},
+      {"[grains]", "ny", "integer", text(g.ny), "rows (not with \"file\")", ">= 1"},
+      {"[grains]", "radius", "float", text(g.radius), "radius of every grain (not with \"file\")", above(0).text()},
+      {"[grains]", "file", "string", std::string(none),
+       "lattice = \"file\" only: CSV x,y,radius (an optional header line, # comments), ids in row order",
+       "an existing file, relative to the scene"},
+      {"[grains]", "contact_tolerance", "float", text(g.contact_tolerance),
+       "relative gap still counted as an interaction: reference centres closer than (r_i + r_j)(1 + tolerance)",
+       between(0, 1, false, true).text()},
+
+      {"[interactions]", "a", "float", text(i.a), "stretching stiffness", at_least(0).text()},
+      {"[interactions]", "b", "float", text(i.b), "bending stiffness", at_least(0).text()},
+      {"[interactions]", "c", "float", text(i.c), "sliding stiffness", at_least(0).text()},
+      {"[interactions]", "scatter", "table", "off", "per-pair heterogeneity of the constants", ""},
+
+      {"[interactions.scatter]", "fields", "array of strings", std::string(none), "the constants scattered",
+       "a non-empty subset of " + quoted_names(scatter_fields)},
+      {"[interactions.scatter]", "amplitude", "float", text(sc.amplitude),
+       "each scattered value times a factor uniform in [1 - amplitude, 1 + amplitude]", between(0, 1, false, true).text()},
+      {"[interactions.scatter]", "seed", "integer", text(int(sc.seed)),
+       "64-bit Mersenne twister; three factors per pair (a, b, c in order) whatever the fields", at_least(0).text()},
+
+      {"[failure]", "stretch", "float", "off", "break when dl >= stretch (tension)", above(0).text()},
+      {"[failure]", "stretch_sign", "string", text(stretch_signs, false),
+       "\"both\": abs(dl) >= stretch, compression breaks too; needs stretch", one_of(stretch_signs)},
+      {"[failure]", "slide", "float", "off", "break when abs(dg) >= slide", above(0).text()},
+      {"[failure]", "bend", "float", "off", "break when abs(db) >= bend", above(0).text()},
+      {"[failure]", "energy", "float", "off", "break when the pair's energy >= energy", above(0).text()},
+      {"[failure]", "scatter", "table", "off", "per-pair scatter of the thresholds", "at least one threshold in [failure]"},
+
+      {"[failure.scatter]", "fields", "array of strings", std::string(none), "the thresholds scattered",
+       "a non-empty subset of " + quoted_names(failure_scatter_fields)},
+      {"[failure.scatter]", "amplitude", "float", text(sc.amplitude),
+       "each scattered threshold times a factor uniform in [1 - amplitude, 1 + amplitude]", between(0, 1, false, true).text()},
+      {"[failure.scatter]", "seed", "integer", text(int(sc.seed)), "four factors per pair, from a generator of its own",
+       at_least(0).text()},
+
+      {"[contact]", "enabled", "boolean", text(c.enabled), "false: grains that are not bonded pass through each other",
+       "true, false"},
+      {"[contact]", "stiffness", "float", "[interactions] a",
+       "k of E_c = (k/2) max(0, r_i + r_j - abs(g_j - g_i) - 1e-12 (r_i + r_j))^2", above(0).text()},
+  };
+  // [[constraint]] and [[load]] select their grains alike.
+  for (const char* section : {"[[constraint]]", "[[load]]"}) {
+    keys.push_back({section, "select", "string", "required", "which grains", selection});
+    keys.push_back({section, "ids", "array of integers", std::string(none), "with select = \"ids\": grain ids",
+                    "ids of the scene's grains"});
+    keys.push_back({section, "box", "array of 4 floats", std::string(none),
+                    "with select = \"box\": [xmin, ymin, xmax, ymax], reference centres inside, bounds included",
+                    "xmin <= xmax, ymin <= ymax"});
+  }
+  const std::vector<Key> rest = {
+      {"[[constraint]]", "ux", "float", "free", "prescribed x displacement ubar (times lambda)",
+       "any; at least one of ux, uy, rotation; the same value where two constraints meet"},
+      {"[[constraint]]", "uy", "float", "free", "prescribed y displacement ubar (times lambda)", "any"},
+      {"[[constraint]]", "rotation", "float", "free", "prescribed rotation ubar, radians (times lambda)", "any"},
+      {"[[load]]", "fx", "float", "0", "force along x per unit lambda on each selected grain", "any; not on a prescribed component"},
+      {"[[load]]", "fy", "float", "0", "force along y per unit lambda on each selected grain", "any; not on a prescribed component"},
+      {"[[load]]", "moment", "float", "0", "moment per unit lambda on each selected grain", "any; not on a prescribed component"},
+
+      {"[path]", "method", "string", text(methods, p.method),
+       "\"riks\": arc length; \"newton\": plain load control; \"relax\": dynamic relaxation (FIRE) at lambda = k * step",
+       one_of(methods) + "; relax not with [failure]"},
+      {"[path]", "lambda_end", "float", text(p.lambda_end), "stop when lambda reaches it (negative: the load backwards)",
+       "non-zero"},
+      {"[path]", "step", "float", text(p.step), "initial arc length (newton and relax: the lambda increment)", above(0).text()},
+      {"[path]", "max_steps", "integer", text(p.max_steps), "converged steps at most", at_least(1).text()},
+      {"[path]", "tolerance", "float", text(p.tolerance), "relative residual of an equilibrium (docs/model.md)",
+       between(0, 1, true, true).text()},
+      {"[path]", "max_iterations", "integer", text(p.max_iterations), "corrector iterations per step before a cut-back",
+       at_least(1).text()},
+      {"[path]", "target_iterations", "integer", text(p.target_iterations) + " (at most max_iterations)",
+       "iterations per step the step control aims at", "in [1, max_iterations]"},
+      {"[path]", "min_step", "float", text(p.min_step), "relative to step: cut-backs below it stop the run",
+       between(0, 1, true, false).text()},
+      {"[path]", "max_step", "float", text(p.max_step), "relative to step: the arc length grows at most to this (1: evenly spaced)",
+       at_least(1).text()},
+      {"[path]", "branch", "string", text(branches, p.branch),
+       "at a simple bifurcation: \"switch\" to the new branch or \"stay\" on the current one (riks)", one_of(branches)},
+      {"[path]", "relax_tolerance", "float", text(p.relax_tolerance),
+       "relax: relative residual at which FIRE stops at each lambda", between(0, 1, true, true).text()},
+      {"[path]", "relax_max_iterations", "integer", text(p.relax_max_iterations),
+       "relax: FIRE iterations per lambda before the run stops", at_least(1).text()},
+      {"[path]", "threads", "integer", text(p.threads), "threads of every parallel part; 0: the cores available; run --threads wins",
+       at_least(0).text()},
+      {"[path]", "linear_solver", "string", text(linear_solvers, p.linear_solver),
+       "\"krylov\": GMRES on the factorisation of the last converged state; \"direct\": a factorisation per iteration",
+       one_of(linear_solvers)},
+      {"[path]", "krylov_tolerance", "float", text(p.krylov_tolerance),
+       "krylov: a solve stops at abs(K du + r) <= min(krylov_tolerance, relative residual) abs(r)",
+       between(0, 1, true, true).text()},
+      {"[path]", "krylov_max_iterations", "integer", text(p.krylov_max_iterations),
+       "krylov: GMRES iterations per solve before the corrector refactorises", at_least(1).text()},
+      {"[path]", "factorization", "string", "\"cholmod\" (\"mumps\" under mpirun -n N, N > 1)",
+       "who factorises K_ff: this process (CHOLMOD) or MUMPS on every MPI rank", one_of(factorizations)},
+
+      {"[render]", "frames", "boolean", text(r.frames), "one PNG per converged step (run --no-frames: none)", "true, false"},
+      {"[render]", "color", "string", text(colors, r.color), "what colours the grains: energy density, its parts, or rotation",
+       one_of(colors)},
+      {"[render]", "width", "integer", text(r.width), "frame width in pixels (also of path.* and energy.*)", "in [16, 16384]"},
+      {"[render]", "height", "integer", text(r.height), "frame height in pixels", "in [16, 16384]"},
+
+      {"[output]", "vtk", "boolean", text(o.vtk), "also write DIR/vtk/ for ParaView (run --vtk: whatever the scene says)",
+       "true, false"},
+  };
+  keys.insert(keys.end(), rest.begin(), rest.end());
+  return keys;
+}
+
+// The names the reader allows in one section of the keys table.
+std::vector<std::string_view> keys_in(std::string_view section) {
+  std::vector<std::string_view> names;
+  for (const Key& k : scene_keys())
+    if (k.section == section) names.push_back(k.name);
+  return names;
+}
+
 fs::path resolve_packing(const Value& v, const fs::path& scene_file) {
   if (v.string().empty()) v.fail("must name a packing file, got an empty string");
   const fs::path path = fs::absolute(scene_file.parent_path() / v.string()).lexically_normal();
@@ -69,7 +228,7 @@ fs::path resolve_packing(const Value& v, const fs::path& scene_file) {
 }
 
 GrainsOptions read_grains(const Table& t, const fs::path& scene_file) {
-  t.allow({"lattice", "nx", "ny", "radius", "file", "contact_tolerance"});
+  t.allow(keys_in("[grains]"));
   GrainsOptions g;
   t.read("lattice", g.lattice, lattices);
   const bool from_file = g.lattice == Lattice::file;
@@ -97,16 +256,12 @@ GrainsOptions read_grains(const Table& t, const fs::path& scene_file) {
 // The scatter of the interaction constants and that of the failure thresholds: the same keys over
 // different fields.
 template <class S, std::size_t N>
-S read_scatter(const Table& t, const Choice<bool S::*> (&fields_of)[N]) {
-  t.allow({"fields", "amplitude", "seed"});
+S read_scatter(const Table& t, std::string_view section, const Choice<bool S::*> (&fields_of)[N]) {
+  t.allow(keys_in(section));
   S s;
   if (auto fields = t.get("fields")) {
     const auto items = fields->elements();
-    if (items.empty()) {
-      std::vector<std::string> names;
-      for (const auto& c : fields_of) names.push_back(fmt::format("\"{}\"", c.name));
-      fields->fail(fmt::format("must name at least one of {}", fmt::join(names, ", ")));
-    }
+    if (items.empty()) fields->fail(fmt::format("must name at least one of {}", quoted_names(fields_of)));
     for (const Value& item : items) {
       bool& scattered = s.*item.choice(fields_of);
       if (scattered) item.fail(fmt::format("\"{}\" is listed twice", item.string()));
@@ -119,30 +274,30 @@ S read_scatter(const Table& t, const Choice<bool S::*> (&fields_of)[N]) {
 }
 
 InteractionOptions read_interactions(const Table& t) {
-  t.allow({"a", "b", "c", "scatter"});
+  t.allow(keys_in("[interactions]"));
   InteractionOptions o;
   t.read("a", o.a, at_least(0));
   t.read("b", o.b, at_least(0));
   t.read("c", o.c, at_least(0));
-  if (auto scatter = t.table("scatter")) o.scatter = read_scatter(*scatter, scatter_fields);
+  if (auto scatter = t.table("scatter")) o.scatter = read_scatter(*scatter, "[interactions.scatter]", scatter_fields);
   return o;
 }
 
 FailureOptions read_failure(const Table& t) {
-  t.allow({"stretch", "stretch_sign", "slide", "bend", "energy", "scatter"});
+  t.allow(keys_in("[failure]"));
   FailureOptions f;
   for (auto [key, out] : {std::pair{"stretch", &f.stretch}, std::pair{"slide", &f.slide},
                           std::pair{"bend", &f.bend}, std::pair{"energy", &f.energy}})
     if (auto v = t.get(key)) *out = v->number(above(0));
   t.read("stretch_sign", f.both_signs, stretch_signs);
   if (t.get("stretch_sign") && !f.stretch) t.get("stretch_sign")->fail("needs a stretch threshold");
-  if (auto scatter = t.table("scatter")) f.scatter = read_scatter(*scatter, failure_scatter_fields);
+  if (auto scatter = t.table("scatter")) f.scatter = read_scatter(*scatter, "[failure.scatter]", failure_scatter_fields);
   if (!f.any()) t.fail("names no threshold: give at least one of stretch, slide, bend, energy");
   return f;
 }
 
 ContactOptions read_contact(const Table& t) {
-  t.allow({"enabled", "stiffness"});
+  t.allow(keys_in("[contact]"));
   ContactOptions c;
   t.read("enabled", c.enabled);
   if (auto v = t.get("stiffness")) c.stiffness = v->number(above(0));
@@ -174,7 +329,7 @@ Selection read_selection(const Table& t) {
 }
 
 Constraint read_constraint(const Table& t) {
-  t.allow({"select", "ids", "box", "ux", "uy", "rotation"});
+  t.allow(keys_in("[[constraint]]"));
   Constraint c;
   c.select = read_selection(t);
   t.read("ux", c.ux);
@@ -185,7 +340,7 @@ Constraint read_constraint(const Table& t) {
 }
 
 Load read_load(const Table& t) {
-  t.allow({"select", "ids", "box", "fx", "fy", "moment"});
+  t.allow(keys_in("[[load]]"));
   Load l;
   l.select = read_selection(t);
   t.read("fx", l.fx);
@@ -209,9 +364,7 @@ void validate_at(const Options& o, const Table& t) {
 
 // Types here, ranges in PathOptions::validate().
 PathOptions read_path(const Table& t) {
-  t.allow({"method", "lambda_end", "step", "max_steps", "tolerance", "max_iterations", "target_iterations",
-           "min_step", "max_step", "branch", "relax_tolerance", "relax_max_iterations", "threads",
-           "linear_solver", "krylov_tolerance", "krylov_max_iterations", "factorization"});
+  t.allow(keys_in("[path]"));
   PathOptions p;
   t.read("method", p.method, methods);
   t.read("lambda_end", p.lambda_end);
@@ -237,7 +390,7 @@ PathOptions read_path(const Table& t) {
 }
 
 RenderOptions read_render(const Table& t) {
-  t.allow({"frames", "color", "width", "height"});
+  t.allow(keys_in("[render]"));
   RenderOptions r;
   t.read("frames", r.frames);
   t.read("color", r.color, colors);
@@ -248,7 +401,7 @@ RenderOptions read_render(const Table& t) {
 }
 
 OutputOptions read_output(const Table& t) {
-  t.allow({"vtk"});
+  t.allow(keys_in("[output]"));
   OutputOptions o;
   t.read("vtk", o.vtk);
   return o;
@@ -257,6 +410,11 @@ OutputOptions read_output(const Table& t) {
 }  // namespace
 
 std::string_view to_string(SelectKind kind) { return name_of(select_kinds, kind); }
+
+const std::vector<Key>& scene_keys() {
+  static const std::vector<Key> keys = make_keys();
+  return keys;
+}
 
 Scene parse_scene(const std::string& text, const fs::path& file) {
   const std::string name = file.string();
@@ -267,7 +425,7 @@ Scene parse_scene(const std::string& text, const fs::path& file) {
     fail_at(name, e.source().begin.line, fmt::format("TOML syntax error: {}", e.description()));
   }
   const Table top(root, "", name);
-  top.allow({"title", "grains", "interactions", "failure", "contact", "constraint", "load", "path", "render", "output"});
+  top.allow(keys_in(""));
   Scene scene;
   scene.file = file;
   top.read("title", scene.title);

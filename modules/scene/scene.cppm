@@ -124,6 +124,21 @@ Scene load_scene(const std::filesystem::path& file);
 // The same from text already in memory (`file` is used for messages and relative paths).
 Scene parse_scene(const std::string& text, const std::filesystem::path& file);
 
+// One key a scene may have. The reader allows exactly the keys of this table in each of its tables
+// (and lists them when it meets another); `lagrain keys [--markdown]` prints it and docs/keys.md
+// holds its Markdown. A key is one line of the table in scene.cpp, beside the code that reads it.
+struct Key {
+  std::string section;        // the table as a scene writes it: "" (top level), "[grains]", "[[constraint]]"
+  std::string name;
+  std::string type;           // "string", "integer", "float", "boolean", "table", "array of strings", ...
+  std::string default_value;  // as a scene writes it, from the code's defaults; or what holds without the key
+  std::string meaning;
+  std::string allowed;        // the values the reader accepts
+};
+const std::vector<Key>& scene_keys();
+// The table as text for a terminal (a block per section), or as one Markdown table (docs/keys.md).
+std::string keys_text(bool markdown);
+
 // The scene file's spelling of a selection kind ("bottom", "ids", ...), for later messages.
 std::string_view to_string(SelectKind kind);
 
