@@ -1,7 +1,7 @@
 cmake_minimum_required(VERSION 3.28)
 project(lagrain VERSION 0.1.0 LANGUAGES CXX)  # `lagrain --version`
 
-# C++20 named modules: clang 19 + clang-scan-deps + Ninja (see README, "Building").
+# C++20 named modules: clang 19 + clang-scan-deps + Ninja (see docs/design.md, "Building by hand").
 set(CMAKE_CXX_STANDARD 20)
 set(CMAKE_CXX_STANDARD_REQUIRED ON)
 set(CMAKE_CXX_EXTENSIONS OFF)

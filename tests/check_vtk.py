@@ -50,7 +50,7 @@ with open(os.path.join(run, "scene.toml"), "rb") as f:
     scene = tomllib.load(f)
 stiffness = scene.get("contact", {}).get("stiffness", scene.get("interactions", {}).get("a", 1.0))
 contact_cells = 0
-ROUND_OFF = 1e-12  # an overlap up to this times r_i + r_j is touching, not contact (README, Contact)
+ROUND_OFF = 1e-12  # an overlap up to this times r_i + r_j is touching, not contact (docs/model.md, Contact)
 
 
 def overlapping(xy, radius, joined):

@@ -93,7 +93,7 @@ void recheck(const fs::path& out, double k, int inertia_every, bool unpinned = f
   for (const auto& p : pairs)
     kmax = std::max({kmax, num(p, "a"), num(p, "c"), num(p, "b") / (rmean * rmean)});
   const int free_components = 3 * n - static_cast<int>(constraints.size());
-  const double tiny = 1e-3 * kmax * rmean * std::sqrt(free_components);  // README, "Convergence"
+  const double tiny = 1e-3 * kmax * rmean * std::sqrt(free_components);  // docs/model.md, "Convergence"
 
   // 2. Every state against its path.csv row.
   const auto path = read_csv(out / "path.csv");

@@ -1,6 +1,6 @@
 // lagrain — the command line.
 //   lagrain run SCENE.toml --out DIR [--no-frames] [--vtk] [--threads N]   trace the equilibrium path, write DIR
-//   lagrain bench [--step | --load | --factorizations] [--threads N]   timings per Newton iteration (see README)
+//   lagrain bench [--step | --load | --factorizations] [--threads N]   timings per Newton iteration (see docs/performance.md)
 //   mpirun -n N lagrain run ...                      the path on rank 0, MUMPS's factorisation on all N
 //   lagrain gallery [--dir gallery] [--work out/gallery]   run every gallery scene, write gallery/images
 //   lagrain work-precision [--scene S] [--out DIR]    seconds against error of each method

@@ -1,9 +1,9 @@
 #!/usr/bin/python3
 """A numpy/scipy Newton of lagrain's exact model: an independent peer for `lagrain work-precision`.
 
-Reads a lagrain run folder's model/ (grains, pairs, constraints, loads; README "Output folder"), and
+Reads a lagrain run folder's model/ (grains, pairs, constraints, loads; docs/guide.md "The run folder"), and
 solves r_f = dE/du_f - lambda f_f = 0 at each lambda of a list by full Newton from the previous state,
-every linear solve with SuperLU (scipy.sparse.linalg.splu). The pair law is MODEL.md's, vectorised over
+every linear solve with SuperLU (scipy.sparse.linalg.splu). The pair law is docs/model.md's, vectorised over
 pairs: stretch dl, bend db, slide dg with cos/sin beta from the addition formulas, l0 the reference gap,
 E = (a dl^2 + b db^2 + c dg^2) / 2, its exact gradient and Hessian (no finite differences).
 
@@ -59,7 +59,7 @@ class Model:
         self.pres = np.flatnonzero(prescribed)
         self.free = np.flatnonzero(~prescribed)
         # The convergence test's floor, as lagrain's model: a pair force of a strain of r/1000 on every
-        # free component (README "Convergence").
+        # free component (docs/model.md "Convergence").
         rm = self.r.mean()
         kmax = max(self.a.max(initial=0), self.c.max(initial=0), (self.b / rm**2).max(initial=0))
         self.force_scale = 1e-3 * (kmax if kmax > 0 else 1.0) * rm * np.sqrt(max(len(self.free), 1))
@@ -134,7 +134,7 @@ class Model:
         return energy, grad, H
 
     def measures(self, u, lam, grad):
-        """Residual r_f, reactions s_p, R = s . ubar and the relative residual (MODEL.md's test)."""
+        """Residual r_f, reactions s_p, R = s . ubar and the relative residual (docs/model.md's test)."""
         r_f = grad[self.free] - lam * self.f[self.free]
         s = grad[self.pres]
         ref = max(np.linalg.norm(s), abs(lam) * np.linalg.norm(self.f), self.force_scale)

@@ -1,7 +1,7 @@
 # The YADE peer of `lagrain work-precision`: run by YADE's own command line,
 #   yade -n -x -j1 bench/peers/yade_relax.py RUN_DIR OUT [thresholds] [move_iterations] [damping] [max_seconds]
 # on the packing, bonds and prescribed motion of a lagrain run folder's model/ (grains, pairs, constraints;
-# README "Output folder"): spheres of the grains' radii in the plane z = 0, 2-D motion (z and the
+# docs/guide.md "The run folder"): spheres of the grains' radii in the plane z = 0, 2-D motion (z and the
 # out-of-plane rotations blocked), a cohesive bond per pair of pairs.csv (CohFrictMat,
 # Ip2_CohFrictMat_CohFrictMat_CohFrictPhys, Law2_ScGeom6D_CohFrictPhys_CohesionMoment with the moment law,
 # cohesion never broken, no friction sliding). Each bond's stiffnesses are set to the pair's constants:

@@ -203,7 +203,7 @@ int work_precision(const std::string& scene_file, const std::string& out_dir) {
     io::write_atomic(dir / "work-precision.csv", csv);
     render::write_chart(dir / "work-precision", chart, 1280, 720);
 
-    // Where each sweep reaches a given error, for the README's ratios.
+    // Where each sweep reaches a given error, for the ratios of docs/performance.md.
     for (const double target : {1e-3, 1e-6}) {
       const double riks = seconds_at(results[0], target);
       std::printf("seconds to reach error %g (log-log interpolation between settings):\n", target);

@@ -97,10 +97,10 @@ std::vector<Contact> active_contacts(const Model& model, const std::vector<doubl
 // u0 to u1 (infinity when none come near): a grain that jumps past another shows here.
 double closest_approach(const Model& model, const std::vector<double>& u0, const std::vector<double>& u1);
 
-// The assembly's parallel loops (README, Threads).
+// The assembly's parallel loops (docs/performance.md, Threads).
 struct AssemblerOptions {
   int parallel_min_pairs = 50000;  // fewer pairs are assembled on one thread: the barriers between
-                                   // colours cost more than they save (measured, README)
+                                   // colours cost more than they save (measured: docs/performance.md)
   int chunk = 256;                 // pairs a thread takes at a time
 };
 

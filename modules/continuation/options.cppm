@@ -9,7 +9,7 @@ export namespace lagrain::continuation {
 
 enum class Method { riks, newton, relax };
 enum class Branch { switch_branch, stay };
-// How the corrector solves its Newton systems (README "Convergence").
+// How the corrector solves its Newton systems (docs/model.md, "Linear systems of the corrector").
 enum class LinearSolver { direct, krylov };
 // Who factorises K_ff: automatic is CHOLMOD on one process, MUMPS under an MPI launcher with more ranks.
 enum class Factorization { automatic, cholmod, mumps };
@@ -19,7 +19,7 @@ struct PathOptions {
   double lambda_end = 1.0;      // stop when lambda reaches it; non-zero (its sign is the direction)
   double step = 0.05;           // initial arc length (newton: the lambda increment); > 0
   int max_steps = 400;          // converged steps at most; >= 1
-  double tolerance = 1e-10;     // relative residual, see README "Convergence"; in (0, 1)
+  double tolerance = 1e-10;     // relative residual, see docs/model.md "Convergence"; in (0, 1)
   int max_iterations = 25;      // Newton/Riks corrector iterations per step before a cut-back; >= 1
   int target_iterations = 5;    // the step grows when fewer are needed, shrinks when more; in [1, max_iterations]
   double min_step = 1e-9;       // relative to `step`: cut-backs stop here and the run fails; in (0, 1]
@@ -30,7 +30,7 @@ struct PathOptions {
   // krylov: GMRES preconditioned by the factorisation of the last converged state, refactorising
   // only when it needs more than krylov_max_iterations or stalls (one factorisation per step in the
   // steady state); direct: a factorisation per corrector iteration. Default krylov: the faster one
-  // measured at every size (README, Performance).
+  // measured at every size (docs/performance.md).
   LinearSolver linear_solver = LinearSolver::krylov;
   // krylov: a solve stops at |K du + r| <= min(krylov_tolerance, relative residual) |r|: tight
   // enough that the iterates are the direct solver's (the same iterations, the same steps); in (0, 1).

@@ -1,6 +1,6 @@
 // method = "relax": dynamic relaxation, the way a DEM code reaches quasi-static states. At each
 // fixed lambda = k * step, FIRE (Bitzek et al. 2006) damps a fictitious motion of the free unknowns
-// under the forces -r_f until the relative residual of README "Convergence" is below relax_tolerance.
+// under the forces -r_f until the relative residual of docs/model.md "Convergence" is below relax_tolerance.
 // No matrix is needed for that; K_ff is factorised once per converged state only for its inertia.
 module;
 #include <algorithm>

@@ -27,7 +27,7 @@ struct Step {
   double residual = 0;                      // relative residual |r_f| / max(|s_p|, |lambda f|, tiny)
   int negative_eigenvalues = 0;             // inertia of K_ff (zero eigenvalues not counted)
   Event event = Event::none;
-  double arc_length = 0;                    // cumulative, in the scaled norm (see README)
+  double arc_length = 0;                    // cumulative, in the scaled norm (see docs/model.md)
   double dlambda_ds = 0;                    // lambda component of the unit tangent
   std::vector<double> tangent;              // its free components du_f/ds (model.free_dofs order)
   std::vector<double> history;              // relative residual before each iteration, then the last

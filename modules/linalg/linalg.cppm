@@ -34,7 +34,7 @@ enum class Backend {
 const char* backend_name(Backend b);
 
 struct SolverOptions {
-  Backend backend = Backend::automatic;  // fastest at every size measured (README, Performance)
+  Backend backend = Backend::automatic;  // fastest at every size measured (docs/performance.md)
   // A pivot of D with |d| <= zero_pivot * max|d| counts as zero (K singular to working precision):
   // a few ulps of the largest, so round-off of a singular K is not taken for a sign.
   double zero_pivot = 1e-15;

@@ -236,7 +236,7 @@ struct SparseSolver::Impl {
       {
         // CHOLMOD's own OpenMP loops are tiny (one region per supernode: ~25 000 forks and joins per
         // factorisation at 10^4 grains) and save nothing measurable; under load every join waits for a
-        // descheduled thread. Serial inside, the BLAS does the work (README, Threads).
+        // descheduled thread. Serial inside, the BLAS does the work (docs/performance.md, Threads).
         const int levels = omp_get_max_active_levels();
         omp_set_max_active_levels(0);
         blas_threads(threads().used);  // the solves left it at one

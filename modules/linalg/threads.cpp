@@ -1,6 +1,6 @@
 // lagrain.linalg, threads: every parallel part of the process (the assembly's OpenMP loops,
 // CHOLMOD's, a threaded BLAS) runs with one thread count, the cores this process may use, and its
-// threads sleep while they wait, so a busy machine slows a run by its fair share (README, Threads).
+// threads sleep while they wait, so a busy machine slows a run by its fair share (docs/performance.md, Threads).
 module;
 #include <dlfcn.h>
 #include <omp.h>

@@ -1,6 +1,6 @@
 // lagrain.render:gl_api — OSMesa and the GL entry points the renderer calls, loaded at the first
 // frame: dlopen of libOSMesa, then OSMesaGetProcAddress for each. The binary does not link
-// libOSMesa, so a run that renders nothing never loads it nor the LLVM it pulls in (README, Start-up).
+// libOSMesa, so a run that renders nothing never loads it nor the LLVM it pulls in (docs/performance.md).
 module;
 #define GL_GLEXT_PROTOTYPES  // the prototypes give each pointer its type; none is called directly
 #include <GL/gl.h>

@@ -90,7 +90,8 @@ std::vector<Key> make_keys() {
       {"", "title", "string", "\"\"", "free text: the title of the frames and charts", "any"},
       {"", "grains", "table", "", "the packing: where the grains are and how large", ""},
       {"", "interactions", "table", "", "the constants of every pair (eq. 4)", ""},
-      {"", "failure", "table", "off", "interactions that break for good when a measure reaches its threshold", ""},
+      {"", "failure", "table", "off", "interactions that break for good when a measure reaches its threshold",
+       "at least one threshold"},
       {"", "contact", "table", "on", "frictionless unilateral contact of grains no intact interaction joins", ""},
       {"", "constraint", "array of tables", "none", "prescribed components, each value * lambda", ""},
       {"", "load", "array of tables", "none", "external forces and moments, each value * lambda", ""},
@@ -129,7 +130,7 @@ std::vector<Key> make_keys() {
       {"[failure]", "slide", "float", "off", "break when abs(dg) >= slide", above(0).text()},
       {"[failure]", "bend", "float", "off", "break when abs(db) >= bend", above(0).text()},
       {"[failure]", "energy", "float", "off", "break when the pair's energy >= energy", above(0).text()},
-      {"[failure]", "scatter", "table", "off", "per-pair scatter of the thresholds", "at least one threshold in [failure]"},
+      {"[failure]", "scatter", "table", "off", "per-pair scatter of the thresholds", ""},
 
       {"[failure.scatter]", "fields", "array of strings", std::string(none), "the thresholds scattered",
        "a non-empty subset of " + quoted_names(failure_scatter_fields)},
