@@ -3,7 +3,9 @@
 // against the folders, --resume running only what is missing, the chart, and bad keys or values
 // refused with one line and exit 2 before anything is written.
 #include <catch2/catch.hpp>
+#include <signal.h>
 #include <sys/wait.h>
+#include <unistd.h>
 
 #include <algorithm>
 #include <cmath>
@@ -180,4 +182,41 @@ TEST_CASE("Sweep: a bad key, value, range or chart is one line and exit 2, nothi
   refused("--set interactions.c=0.5 --chart peak:interactions.c", "--chart");
   refused("--set constraint.ux=1", "constraint");              // arrays of tables are not swept
   refused("--set interactions.c", "KEY=");
+}
+
+TEST_CASE("Sweep: SIGTERM stops the sweep and the run it has going, and --resume finishes both", "[sweep]") {
+  testing::TempDir dir;
+  std::string slow = sheared;  // 500 evenly spaced steps: the first run is caught mid-path
+  slow.replace(slow.find("step = 0.2"), 10, "step = 0.002\nmax_step = 1\nmax_steps = 1000");
+  dir.write("t.toml", slow);
+  const std::string args = "sweep t.toml --set interactions.c=0.25,0.5 --out s --jobs 1";
+  const std::string shell = "cd '" + dir.path.string() + "' && exec '" LAGRAIN_BINARY "' " + args + " >out.txt 2>err.txt";
+  const pid_t pid = fork();
+  if (pid == 0) {
+    execl("/bin/sh", "sh", "-c", shell.c_str(), static_cast<char*>(nullptr));
+    _exit(127);
+  }
+  REQUIRE(pid > 0);
+  const fs::path first = dir.path / "s" / "c-0.25";
+  for (;;) {  // until the first run has written 20 steps
+    int status = 0;
+    REQUIRE(waitpid(pid, &status, WNOHANG) == 0);
+    if (read_csv(first / "path.csv").size() > 20) break;
+    usleep(2000);
+  }
+  REQUIRE(kill(pid, SIGTERM) == 0);
+  int status = 0;
+  REQUIRE(waitpid(pid, &status, 0) == pid);
+  REQUIRE(WIFEXITED(status));
+  CHECK(WEXITSTATUS(status) == 1);
+  CHECK_THAT(read(dir.path / "err.txt"), Catch::Contains("sweep: stopped"));
+  // The run stopped after its step (the sweep passed the signal on), and was not recorded.
+  CHECK_THAT(read(first / "summary.txt"), Catch::Contains("stopped at lambda = "));
+  CHECK(read_csv(dir.path / "s" / "sweep.csv").size() == 1);
+  const Result resumed = run_lagrain(dir.path, args + " --resume");
+  INFO(resumed.err);
+  CHECK(resumed.status == 0);
+  const auto rows = read_csv(dir.path / "s" / "sweep.csv");
+  REQUIRE(rows.size() == 3);
+  for (std::size_t r = 1; r < rows.size(); ++r) CHECK(rows[r][column(rows[0], "reached_end")] == "1");
 }
