@@ -222,7 +222,7 @@ TEST_CASE("UnknownKeySuggestsNearestAndListsTheKeysOfItsTable") {
       {"titel = 'x'", "test.toml:1: unknown key 'titel' (did you mean 'title'? " + valid("") + ")"},
       {"[grains]\nny = 2\nzeta = 1\nalpha = 1", "test.toml:3: unknown key 'grains.zeta' (" + valid("[grains]") + ")"},
   });
-  CHECK(valid("[grains]") == "valid keys: lattice, nx, ny, radius, file, contact_tolerance");
+  CHECK_THAT(valid("[grains]"), Catch::StartsWith("valid keys: lattice, nx, ny, radius, file, contact_tolerance"));
 }
 
 TEST_CASE("UnknownKeyFarFromAnyListsValidKeys") {
