@@ -1,6 +1,6 @@
 // lagrain — the command line.
 //   lagrain run SCENE.toml --out DIR [--no-frames] [--vtk] [--threads N]   trace the equilibrium path, write DIR
-//   lagrain bench [--step | --load | --factorizations] [--threads N]   timings per Newton iteration (see README)
+//   lagrain bench [--step | --load | --factorizations] [--threads N]   timings per Newton iteration (see docs/performance.md)
 //   mpirun -n N lagrain run ...                      the path on rank 0, MUMPS's factorisation on all N
 //   lagrain gallery [--dir gallery] [--work out/gallery]   run every gallery scene, write gallery/images
 //   lagrain work-precision [--scene S] [--out DIR]    seconds against error of each method
@@ -8,13 +8,17 @@
 //   lagrain diagram SCENE.toml --out DIR [--no-frames] [--max-branches N] [--measure M]   the whole diagram
 //   lagrain sweep TEMPLATE --set KEY=V1,V2 ... --out DIR [--jobs N] [--resume] [--chart Y:X]
 //   lagrain fit SCENE --target CURVE.csv --params a,b,c --out DIR   constants fitted to a curve
+//   lagrain keys [--markdown]                        every scene key: type, default, meaning, allowed values
+//   lagrain --version                                the version, and the commit it was built from
 // Exit status: 0 path reached lambda_end; 1 the solve stopped early (converged steps kept);
 // 2 invalid scene or command line (nothing written).
 #include <CLI/CLI.hpp>
 #include <cstdio>
 #include <filesystem>
 #include <string>
+#include "version.h"  // generated at every build (cmake/version.cmake)
 import lagrain.app;
+import lagrain.scene;
 
 using namespace lagrain;
 
@@ -22,6 +26,8 @@ int main(int argc, char** argv) {
   // 1. Parse the command line.
   CLI::App cli{"lagrain: equilibrium paths of cohesive granular membranes (rigid rotating discs)"};
   cli.require_subcommand(1);
+  cli.set_version_flag("--version", std::string("lagrain ") + LAGRAIN_VERSION +
+                                        (*LAGRAIN_COMMIT ? std::string(" (commit ") + LAGRAIN_COMMIT + ")" : ""));
   // One line, like every other error of this program (CLI11 would add a second one).
   cli.failure_message([](const CLI::App*, const CLI::Error& e) {
     return "lagrain: " + std::string(e.what()) + " (see lagrain --help)\n";
@@ -107,10 +113,17 @@ int main(int argc, char** argv) {
   fit->add_option("--out", fit_options.out_dir, "folder for fit.csv, fit.txt and fit.png")->required();
   fit->add_option("--max-iterations", fit_options.max_iterations, "Levenberg-Marquardt iterations at most")
       ->capture_default_str()->check(CLI::PositiveNumber);
+  auto* keys = cli.add_subcommand("keys", "print every scene key: its table, type, default, meaning and allowed values");
+  bool keys_markdown = false;
+  keys->add_flag("--markdown", keys_markdown, "as one Markdown table (the one docs/keys.md holds)");
   try {
     cli.parse(argc, argv);
   } catch (const CLI::ParseError& e) {
     return cli.exit(e) == 0 ? 0 : 2;
+  }
+  if (*keys) {
+    std::fputs(scene::keys_text(keys_markdown).c_str(), stdout);
+    return 0;
   }
   if (!*run && !*bench)
     if (const int refused = app::one_process(cli.get_subcommands().front()->get_name())) return refused;
@@ -124,6 +137,11 @@ int main(int argc, char** argv) {
     std::error_code ec;  // the runs are children of this very program
     wp_options.program = std::filesystem::read_symlink("/proc/self/exe", ec).string();
     if (ec) wp_options.program = argv[0];
+    // Outside the source tree, an installed lagrain's peers are beside it (cmake --install).
+    const auto installed = std::filesystem::path(wp_options.program).parent_path() / "../share/lagrain/peers";
+    if (wp->count("--peers-dir") == 0 && !std::filesystem::exists(wp_options.peers_dir, ec) &&
+        std::filesystem::exists(installed, ec))
+      wp_options.peers_dir = installed.lexically_normal().string();
     return app::work_precision_sizes(wp_options);
   }
   if (*wp && !wp_options.peers.empty()) {
