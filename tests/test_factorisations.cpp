@@ -32,6 +32,7 @@ constexpr Baseline baseline[] = {
     {"shear-band-hexagonal", 2242},
     {"shear-band", 884},
     {"shear-heterogeneous", 66},
+    {"shear-jammed", 14900},  // linear_solver = "direct" on the jammed packing (issue 28)
     {"shear-hexagonal", 62},
     {"shear-square", 62},
 };

@@ -194,10 +194,16 @@ void recheck(const fs::path& out, double k, int inertia_every, bool unpinned = f
     REQUIRE(num(row, "energy") == Approx(es + eb + eg + ec).epsilon(1e-10).margin(energy_floor));
     REQUIRE(num(row, "reaction") == Approx(reaction).epsilon(1e-9).margin((unpinned ? 1e-12 : 1e-9) * ref));
     if (row_index % inertia_every != 0 && row_index + 1 != path.size()) continue;
-    // Inertia of K_ff by a dense eigen-solve (over the components free in the scene and not pinned).
+    // Inertia of K_ff by a dense eigen-solve, over the components free in the scene and not pinned as
+    // zero modes in this state (states/pinned-NNNNN.csv; the residual above covers them too).
+    std::vector<char> pinned(3 * n, 0);
+    char pins[32];
+    std::snprintf(pins, sizeof pins, "pinned-%05d.csv", step);
+    if (fs::exists(out / "states" / pins))
+      for (const auto& p : read_csv(out / "states" / pins)) pinned[3 * std::stoi(p.at("grain")) + index(p.at("component"))] = 1;
     std::vector<int> free;
     for (int d = 0; d < 3 * n; ++d)
-      if (!prescribed[d]) free.push_back(d);
+      if (!prescribed[d] && !pinned[d]) free.push_back(d);
     linalg::SymmetricMatrix Kff;
     Kff.n = static_cast<int>(free.size());
     Kff.colptr.push_back(0);

@@ -13,6 +13,7 @@ module;
 export module lagrain.assembly;
 import lagrain.scene;
 import lagrain.geometry;
+import lagrain.packing;
 import lagrain.energies;
 import lagrain.linalg;
 
@@ -49,6 +50,7 @@ struct Model {
                                      // r/1000 on every free component; the convergence test's floor
   scene::Loose loose = scene::Loose::refuse;  // [grains] loose: what check_support does with loose pieces
   std::vector<int> dropped;          // loose = "drop": ids (before the drop) of the grains removed
+  packing::JammedReport jammed;      // lattice = "jammed": what the generator reached (minimisations 0: not one)
   int dofs() const { return static_cast<int>(free_index.size()); }
   int free() const { return static_cast<int>(free_dofs.size()); }
   bool loaded() const;               // any non-zero load

@@ -12,7 +12,6 @@ module;
 #include <vector>
 #include <fmt/format.h>
 module lagrain.assembly;
-import lagrain.packing;
 
 namespace lagrain::assembly {
 
@@ -214,7 +213,7 @@ void set_prescribed(Model& m, std::vector<int> dofs, std::vector<double> ubar, s
 
 Model build_model(const scene::Scene& scene) {
   Model m;
-  m.grains = scene.grains.lattice == scene::Lattice::jammed ? packing::jammed_packing(scene.grains)
+  m.grains = scene.grains.lattice == scene::Lattice::jammed ? packing::jammed_packing(scene.grains, &m.jammed)
                                                            : geometry::build_grains(scene.grains);
   m.pairs = geometry::find_pairs(m.grains, scene.grains.contact_tolerance);
   // A jammed packing's edges are its walls: the grains against them, within the bonding tolerance.

@@ -129,7 +129,8 @@ Summary Tracer::follow(Solved s0, Loop& loop) {
                       fmt::format("K_ff is singular at lambda = {:.17g} (step {}): the path cannot be continued "
                                   "from there",
                                   s1.x.lambda, step_ - 1));
-      } else if (riks_ && mdot(s1.t, loop.t0) < max_turn * s0_ && loop.refinements < max_refinements) {
+      } else if (riks_ && !s1.kinked && mdot(s1.t, loop.t0) < max_turn * s0_ && loop.refinements < max_refinements) {
+        // (a kink of contact turns the tangent too, by what a pinned or released grain does: no corner)
         ++loop.refinements;  // the tangent turned too far within one step: it may have cut a corner
         loop.ds *= 0.5;      // from one branch to another at a branch point; take it in smaller steps
       } else if (!m_.limits.empty() && overload(s1.x.u).ratio >= 1) {
@@ -164,6 +165,8 @@ bool Tracer::descent_step(Solved& s0, Loop& loop, std::optional<Summary>& end) {
     int its = 0;
     std::vector<double> hist;
     if (!descend(y, its, hist)) return false;
+    // As for any step: a grain that would have passed through another is a step too long.
+    if (assembly::closest_approach(m_, s0.x.u, y.u) < assembly::closest_allowed) return false;
     out = Solved{};
     out.x = std::move(y);
     out.iterations = its;
@@ -233,7 +236,9 @@ std::optional<Summary> Tracer::on_regular(Solved& s0, Solved s1, Loop& loop) {
   if (s1.landed)
     return finish(Termination::reached_end, fmt::format("the path reached lambda_end = {:.17g}", o_.lambda_end));
   if (riks_) {
-    loop.ds *= std::clamp(std::sqrt(double(o_.target_iterations) / std::max(s1.iterations, 1)), min_growth, max_growth);
+    // Iterations spent on a kink of contact say nothing of the path's curvature: no shrinking for them.
+    const double growth = std::sqrt(double(o_.target_iterations) / std::max(s1.iterations, 1));
+    loop.ds *= std::clamp(s1.kinked ? std::max(growth, 1.0) : growth, min_growth, max_growth);
     loop.ds = std::clamp(loop.ds, o_.min_step * o_.step, o_.max_step * o_.step);
   }  // load control keeps its increment; once cut back it stays cut back
   const int negative = s1.negative, lambda_sign = sign(s1.t.lambda);

@@ -22,9 +22,11 @@ bool Tracer::correct(Point& x, const Tangent* plane, int& iterations, std::vecto
   std::uint64_t contacts = 0;  // contact (issue 11): the active set and the pins, as a signature
   int halvings = 0;
   Point before;
+  kinked_ = false;
   for (;;) {
     if (!evaluate(x)) return false;
     const double rel = ev_.relative_residual();
+    kinked_ |= m_.contact && its > 0 && asm_->contact_signature() != contacts;
     // Contact (issue 11): an update that switched contacts on or off (or one on and another off, or
     // pinned another component) and raised the residual is halved (Newton cycles across the kink of a
     // grazing contact otherwise).
@@ -100,12 +102,16 @@ bool Tracer::advance(const Solved& s0, const Tangent& t0, double sigma, bool lan
   // Contact (issue 11): a grain that would jump past another is a step too long.
   if (m_.contact && assembly::closest_approach(m_, x0.u, x.u) < assembly::closest_allowed) return false;
   out.x = std::move(x);
+  out.kinked = kinked_;
   keep(out);
   // A change of the contact set is a kink of the path, where the trapezoid does not hold (issue 11).
   if (!riks_ && s0.contacts == out.contacts && !same_branch(s0, out)) return false;
   out.singular = factorize(Refactor::equilibrium) == linalg::FactorStatus::singular;
   out.negative = negative_;
   oriented_tangent(out, t0);
+  // Across a kink of contact the new tangent may lean against the old one (a pinned grain's motion
+  // was most of it): between two stable states, where no fold can lie, it goes on in lambda as before.
+  if (out.kinked && out.negative == 0 && s0.negative == 0 && sign(out.t.lambda) * sign(t0.lambda) < 0) flip(out.t);
   return true;
 }
 

@@ -51,6 +51,9 @@ std::string Summary::full() const {
   s += "lagrain path summary\n\nProblem\n";
   row("grains", fmt::format("{}", grains));
   row("interactions", fmt::format("{}", pairs));
+  if (std::isfinite(packing_fraction))
+    row("jammed packing", fmt::format("packing fraction {:.4f}, {:.3f} contacts per grain that is not a rattler, {} rattlers",
+                                      packing_fraction, packing_contacts, packing_rattlers));
   row("unknowns (free)", fmt::format("{} ({})", unknowns, free));
   row("assembly colours", fmt::format("{}", colours));
   s += "\nAsked\n";
@@ -65,7 +68,7 @@ std::string Summary::full() const {
   row("final lambda", fmt::format("{:.17g}", final_lambda));
   row("corrector iterations", fmt::format("{}", iterations));
   row("cut-backs", fmt::format("{}", cutbacks));
-  row("descent steps", fmt::format("{} (at fixed lambda, past kinks of contact: README, Zero modes)", descents));
+  row("descent steps", fmt::format("{} (at fixed lambda, past kinks of contact: docs/model.md, Zero modes)", descents));
   row("factorisations / solves", fmt::format("{} / {}", factorizations, solves));
   row("numeric factorisations", fmt::format("{}", factorizations));
   std::string why;
@@ -92,7 +95,7 @@ std::string Summary::full() const {
   s += "\nFailure\n";
   row("interactions failed", fmt::format("{}", broken.size()));
   row("components pinned", fmt::format("{} in the last state ({} rotations, {} of rattlers, {} floppy); at most {} in "
-                                       "one state (README, Zero modes)",
+                                       "one state (docs/model.md, Zero modes)",
                                        pinned_rotation + pinned_rattler + pinned_floppy, pinned_rotation,
                                        pinned_rattler, pinned_floppy, pinned));
   if (!dropped.empty())
@@ -119,6 +122,9 @@ Summary describe(const assembly::Model& model, const scene::PathOptions& options
   s.grains = static_cast<int>(model.grains.size());
   s.pairs = static_cast<int>(model.pairs.size());
   s.dropped = model.dropped;
+  if (model.jammed.minimisations > 0)
+    s.packing_fraction = model.jammed.packing_fraction, s.packing_contacts = model.jammed.contacts_per_grain,
+    s.packing_rattlers = model.jammed.rattlers;
   s.unknowns = model.dofs();
   s.free = model.free();
   s.colours = colours;

@@ -117,6 +117,7 @@ struct Solved {
   double load_displacement = 0;  // f . u: what lambda f works through
   double mu = NAN;          // eigenvalue of K_ff nearest zero, when it was computed
   std::vector<double> mode; // its eigenvector (free components, unit 2-norm)
+  bool kinked = false;      // the corrector crossed a kink of contact (the active set or the pins changed)
   std::vector<int> pinned;  // zero modes pinned there (unknowns) and why (assembly::PinCause)
   std::vector<char> pin_causes;
 };
@@ -267,6 +268,7 @@ class Tracer {
   // Zero modes: the pins of the state a Riks step starts from, and whether an evaluation since had others.
   const std::vector<int>* pin_reference_ = nullptr;
   bool pins_moved_ = false;
+  bool kinked_ = false;  // the last correct() saw the contact signature change
   // border(): -P^-1 dr/dlambda on factorisation number border_factor_ (of factor_count_ so far),
   // dr/dlambda as it was at the factorisation (evaluation number factor_evaluation_).
   std::vector<double> border_, factor_rl_;

@@ -125,6 +125,9 @@ struct Summary {
   // pinned in one state along the path.
   int pinned_rotation = 0, pinned_rattler = 0, pinned_floppy = 0, pinned = 0;
   std::vector<int> dropped;   // [grains] loose = "drop": the grains removed (ids of the generated packing)
+  // lattice = "jammed": the packing fraction, contacts per grain that is not a rattler, rattlers (NaN: not one).
+  double packing_fraction = NAN, packing_contacts = NAN;
+  int packing_rattlers = 0;
   // Where the failures lie (reference midpoints of the broken pairs): the principal direction, in
   // degrees from x in (-90, 90], and the width: twice the interquartile range across it (the width
   // of a uniform band).
