@@ -40,7 +40,7 @@ Table read_csv(const fs::path& file) {
 
 double num(const std::map<std::string, std::string>& row, const std::string& key) {
   const std::string& s = row.at(key);
-  const double v = std::stod(s);
+  const double v = std::strtod(s.c_str(), nullptr);  // stod throws on subnormals, which a state may hold
   char again[64];
   std::snprintf(again, sizeof again, "%.17g", v);
   REQUIRE(s == again);  // written with 17 significant digits
@@ -180,6 +180,10 @@ void recheck(const fs::path& out, double k, int inertia_every, bool unpinned = f
     INFO("step " << step);
     // Components pinned after failures hold free rigid modes of pieces: they carry no force at an
     // equilibrium, so the residual over the scene's own free components is an equilibrium's too.
+    int worst = 0;  // the free component farthest from equilibrium, for the message
+    for (int d = 0; d < 3 * n; ++d)
+      if (!prescribed[d] && std::abs(force[d] - lambda * load[d]) > std::abs(force[worst] - lambda * load[worst])) worst = d;
+    INFO("largest residual: grain " << worst / 3 << " component " << worst % 3 << ": " << force[worst] - lambda * load[worst]);
     REQUIRE(std::sqrt(rr) <= (unpinned ? 1e-11 : 1e-9) * ref);
     // Both sides are round-off below ~1e-13: compare them at that resolution.
     if (unpinned) REQUIRE(num(row, "residual") == Approx(std::sqrt(rr) / ref).epsilon(1e-3).margin(1e-13));
@@ -215,8 +219,13 @@ void recheck(const fs::path& out, double k, int inertia_every, bool unpinned = f
       Kff.colptr.push_back(static_cast<int>(Kff.rowind.size()));
     }
     const auto eig = linalg::dense_eigenvalues(Kff);
-    const int negative = static_cast<int>(std::count_if(eig.begin(), eig.end(), [](double e) { return e < 0; }));
-    REQUIRE(std::stoi(row.at("negative_eigenvalues")) == negative);
+    // Eigenvalues within round-off of zero (a mode a contact holds to 1e-9 of its stiffness) count either way.
+    const double zero = 1e-12 * std::max(std::abs(eig.front()), std::abs(eig.back()));
+    const int below = static_cast<int>(std::count_if(eig.begin(), eig.end(), [&](double e) { return e < -zero; }));
+    const int upto = static_cast<int>(std::count_if(eig.begin(), eig.end(), [&](double e) { return e < zero; }));
+    INFO("smallest eigenvalues " << eig[0] << ", " << eig[1] << "; largest " << eig.back());
+    REQUIRE(std::stoi(row.at("negative_eigenvalues")) >= below);
+    REQUIRE(std::stoi(row.at("negative_eigenvalues")) <= upto);
   }
   REQUIRE(fs::exists(out / "summary.txt"));
   REQUIRE(fs::exists(out / "scene.toml"));
@@ -325,6 +334,21 @@ TEST_CASE("TheGalleryShearBandStaysAnEquilibriumOfIntactPairsAndContacts") {
   recheck(out, 1.0, 20);  // 1 350 free unknowns: the dense inertia at every 20th state and the last
 }
 
+
+TEST_CASE("TheGalleryJammedPackingShearedThroughFailureStaysAnEquilibriumOfIntactPairsAndContacts") {
+  // A generated jammed packing with its rattlers kept (pinned until contacts hold them) and grains
+  // debonded by failure: every state an equilibrium of all its free components, pinned ones included,
+  // and its inertia that of K_ff without the state's pins (states/pinned-NNNNN.csv).
+  const fs::path out = testing::scratch("run-folder") / "shear-jammed-out";
+  fs::remove_all(out);
+  REQUIRE(app::run(LAGRAIN_SOURCE_DIR "/gallery/shear-jammed.toml", out.string(), {.frames = false, .quiet = true}) == 0);
+  REQUIRE(num(read_csv(out / "path.csv").back(), "lambda") == 1.0);
+  REQUIRE(read_csv(out / "model" / "broken.csv").size() >= 50);
+  int pinned_states = 0;
+  for (const auto& e : fs::directory_iterator(out / "states")) pinned_states += e.path().filename().string().rfind("pinned-", 0) == 0;
+  REQUIRE(pinned_states == static_cast<int>(read_csv(out / "path.csv").size()));  // rattlers: every state pins some
+  recheck(out, 1.0, 40);  // 900 unknowns: the dense inertia at every 40th state and the last
+}
 
 TEST_CASE("EveryNumberIsWrittenIn17SignificantDigitsAndReadsBackToTheSameDouble") {
   // output::number against printf's %.17g (the contract's form) and strtod: random bit patterns

@@ -51,6 +51,17 @@ double cage_energy(const std::vector<Disc>& fixed, double r, double x, double y,
   return e;
 }
 
+// The path of `sc` in steps of `step` at most, to a tight tolerance; it must reach lambda_end.
+testing::Traced traced(const assembly::Model& m, scene::Scene& sc, double step) {
+  sc.path.step = step;
+  sc.path.max_step = 1;
+  sc.path.tolerance = 1e-11;
+  auto t = testing::trace_all(m, sc.path);
+  INFO(t.summary.message);
+  REQUIRE(t.summary.ok());
+  return t;
+}
+
 // Dense inertia of K_ff at a state, without its pinned components (which the path reports as held).
 int dense_inertia(const assembly::Model& m, const continuation::Step& s) {
   assembly::Assembler as(m);
@@ -88,13 +99,8 @@ TEST_CASE("AGrainWithoutBondsPushedOntoTwoFixedGrainsSitsWhereTheContactLawBalan
   sc.constraints.push_back(testing::constrain(SelectKind::ids, {0, 1}, 0.0, 0.0, 0.0));
   sc.constraints.push_back(testing::constrain(SelectKind::ids, {2}, std::nullopt, -1.0, std::nullopt));
   sc.path.lambda_end = 0.5;
-  sc.path.step = 0.02;
-  sc.path.max_step = 1;
-  sc.path.tolerance = 1e-11;
   const auto m = assembly::build_model(sc);
-  const auto t = testing::trace_all(m, sc.path);
-  INFO(t.summary.message);
-  REQUIRE(t.summary.ok());
+  const auto t = traced(m, sc, 0.02);
   const std::vector<Disc> fixed = {{-0.55, 0, 0.5}, {0.5, 0, 0.4}};
   int apart = 0, rolling = 0, seated = 0;
   bool met = false;  // it has touched a grain: from then on it is where the contacts left it
@@ -155,13 +161,8 @@ TEST_CASE("ARattlerInACageIsPinnedUntilTheCageClosesThenSitsInExactEquilibrium")
     const double a = angle[k] * std::acos(-1.0) / 180;
     sc.constraints.push_back(testing::constrain(SelectKind::ids, {k + 1}, -0.7 * std::cos(a), -0.7 * std::sin(a), 0.0));
   }
-  sc.path.step = 0.05;
-  sc.path.max_step = 1;
-  sc.path.tolerance = 1e-11;
   const auto m = assembly::build_model(sc);
-  const auto t = testing::trace_all(m, sc.path);
-  INFO(t.summary.message);
-  REQUIRE(t.summary.ok());
+  const auto t = traced(m, sc, 0.05);
   int pinned = 0, held = 0;
   bool met = false;
   for (const auto& s : t.steps) {
@@ -212,17 +213,12 @@ TEST_CASE("AChainWhoseMiddleGrainLosesBothBondsIsHeldByContactAloneAsTheSeriesLa
   sc.failure.stretch = 1.0;  // replaced per pair below
   sc.failure.both_signs = true;
   sc.contact.stiffness = 2.0;
-  sc.path.step = 0.02;
-  sc.path.max_step = 1;
-  sc.path.tolerance = 1e-11;
   auto m = assembly::build_model(sc);
   for (std::size_t p = 0; p < m.pairs.size(); ++p) {
     const bool middle = m.pairs[p].i == 2 || m.pairs[p].j == 2;
     m.limits[p].stretch = middle ? 0.01 : INFINITY;
   }
-  const auto t = testing::trace_all(m, sc.path);
-  INFO(t.summary.message);
-  REQUIRE(t.summary.ok());
+  const auto t = traced(m, sc, 0.02);
   REQUIRE(t.summary.broken.size() == 2);
   int after = 0;
   std::vector<char> active(m.pairs.size(), 1);

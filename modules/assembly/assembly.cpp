@@ -70,6 +70,17 @@ Assembler::Assembler(const Model& model, AssemblerOptions options) : model_(mode
 void Assembler::pin(const std::vector<double>& u, Evaluation& out, bool want_matrix) {
   const Model& m = model_;
   zero_.find(m, u, active_);
+  // A pin that carries force holds no zero mode: a contact the rule found too weak to count holds it.
+  // Its piece is looked at again with every row that is not round-off (pinning changes no equilibrium).
+  if (pin_tolerance_ > 0 && !zero_.dofs().empty()) {
+    std::vector<char> strict;
+    for (int d : zero_.dofs())
+      if (std::abs(out.residual[m.free_index[d]]) > pin_tolerance_ * out.reference_norm) {
+        if (strict.empty()) strict.assign(m.grains.size(), 0);
+        strict[zero_.piece(d / 3)] = 1;
+      }
+    if (!strict.empty()) zero_.find(m, u, active_, strict);
+  }
   std::vector<int> now;
   for (int d : zero_.dofs()) now.push_back(m.free_index[d]);
   if (now != pinned_) {
@@ -85,10 +96,15 @@ void Assembler::pin(const std::vector<double>& u, Evaluation& out, bool want_mat
   for (int f : pinned_) mix(f);
   signature_ = h;
   if (pinned_.empty()) return;
-  double rr = 0;
-  for (int f : pinned_) out.residual[f] = 0;
+  // The norm keeps what the pinned components carry (beyond pin_tolerance only where no row was left
+  // to hold them): a state is converged only as an equilibrium of every free component.
+  double rr = 0, carried = 0;
+  for (int f : pinned_) {
+    if (std::abs(out.residual[f]) > pin_tolerance_ * out.reference_norm) carried += out.residual[f] * out.residual[f];
+    out.residual[f] = 0;
+  }
   for (double r : out.residual) rr += r * r;
-  out.residual_norm = std::sqrt(rr);
+  out.residual_norm = std::sqrt(rr + carried);
   if (!want_matrix) return;
   for (int f : pinned_) out.dr_dlambda[f] = 0;
   for (int c = 0; c < matrix_.n; ++c) {

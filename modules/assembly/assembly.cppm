@@ -118,7 +118,10 @@ inline constexpr const char* pin_cause_name(PinCause c) {
 class ZeroModes {
  public:
   // At u with these active contacts (i < j); the pieces follow the model's pairs that still hold.
-  void find(const Model& model, const std::vector<double>& u, const std::vector<std::array<int, 2>>& contacts);
+  // strict (per grain, read at each piece's root; empty: none): pieces whose rows count to round-off.
+  void find(const Model& model, const std::vector<double>& u, const std::vector<std::array<int, 2>>& contacts,
+            const std::vector<char>& strict = {});
+  int piece(int grain) const { return cluster_[grain]; }
   const std::vector<int>& dofs() const { return dofs_; }  // unknowns, ascending
   const std::vector<PinCause>& causes() const { return causes_; }
   // Whether some piece is not held by its constraints (else find() never pins anything).
@@ -166,6 +169,9 @@ class Assembler {
   const std::vector<PinCause>& pin_causes() const { return zero_.causes(); }
   const std::vector<int>& pinned_dofs() const { return zero_.dofs(); }
   int pin_version() const { return pin_version_; }
+  // Pinned components may carry at most this times the residual's reference force: beyond, their piece's
+  // rows are counted to round-off and pinned again (the path's tolerance / 10: set by the tracer).
+  void set_pin_tolerance(double t) { pin_tolerance_ = t; }
   // A hash of the active contacts and the pinned components of the last evaluation: equal sets, equal hashes.
   std::uint64_t contact_signature() const { return signature_; }
   int colours() const { return static_cast<int>(colour_start_.size()) - 1; }
@@ -202,6 +208,7 @@ class Assembler {
   std::vector<double> pin_stiffness_;    // per free unknown: the pinned row's diagonal
   int pin_version_ = 0;
   std::uint64_t signature_ = 0;
+  double pin_tolerance_ = 0;
   void pin(const std::vector<double>& u, Evaluation& out, bool want_matrix);
   void build_pattern();                  // K_ff's pattern and the pairs' slots, from pairs + pattern_contacts_
   bool detect(const std::vector<double>& u);  // candidates_ at u, growing the pattern; false if not finite
@@ -230,6 +237,8 @@ void apply_prescribed(const Model& model, double lambda, std::vector<double>& u)
 // contacts there hold too: a contact of a cluster with a held one holds its motion along the normal,
 // and a cluster so held in all three modes holds others in turn (rotations of single grains never are:
 // the contact is frictionless).
+// The piece of each grain (the smallest id in it): the components of the pairs with joined[p].
+std::vector<int> piece_roots(const Model& model, const std::vector<char>& joined);
 struct Support {
   std::vector<int> cluster;  // per grain: its cluster (the smallest grain id in it)
   std::vector<int> pins;     // free unknowns to prescribe, ascending

@@ -86,7 +86,7 @@ void apply_prescribed(const Model& model, double lambda, std::vector<double>& u)
     u[model.prescribed_dofs[p]] = model.u0[p] + lambda * model.ubar[p];
 }
 
-Support rigid_support(const Model& m, const std::vector<char>& active, const std::vector<double>* u) {
+std::vector<int> piece_roots(const Model& m, const std::vector<char>& joined) {
   const int n = static_cast<int>(m.grains.size());
   std::vector<int> root(n);
   for (int k = 0; k < n; ++k) root[k] = k;
@@ -95,15 +95,20 @@ Support rigid_support(const Model& m, const std::vector<char>& active, const std
     return k;
   };
   for (std::size_t p = 0; p < m.pairs.size(); ++p)
-    if (active[p]) {
+    if (joined[p]) {
       const int a = find(m.pairs[p].i), b = find(m.pairs[p].j);
-      root[std::max(a, b)] = std::min(a, b);  // the smallest id names the cluster
+      root[std::max(a, b)] = std::min(a, b);  // the smallest id names the piece
     }
+  for (int k = 0; k < n; ++k) root[k] = find(k);
+  return root;
+}
+
+Support rigid_support(const Model& m, const std::vector<char>& active, const std::vector<double>* u) {
+  const int n = static_cast<int>(m.grains.size());
   Support s;
-  s.cluster.resize(n);
+  s.cluster = piece_roots(m, active);
   std::vector<std::array<double, 3>> centre(n, {0, 0, 0});
   for (int k = 0; k < n; ++k) {
-    s.cluster[k] = find(k);
     auto& c = centre[s.cluster[k]];
     c[0] += m.grains[k].x, c[1] += m.grains[k].y, c[2] += 1;
   }

@@ -18,8 +18,9 @@ namespace {
 using Row = std::array<double, 3>;
 
 // A contact row that is this close (sine of the angle) to those a piece already has holds nothing:
-// the stiffness it would add is below 1e-6 of the contact's.
-constexpr double held_sine = 1e-3;
+// the stiffness it would add is below 1e-6 of the contact's. For a piece marked strict (its pins
+// carried force: the row it left out holds it after all), only round-off makes rows dependent.
+constexpr double held_sine = 1e-3, strict_sine = 1e-9;
 // Joint analysis of pieces that touch only each other, up to this many rigid modes; beyond, one piece
 // after the other (the first pinned then holds the next: exact unless such a heap carries load).
 constexpr int joint_limit = 600;
@@ -61,20 +62,9 @@ void ZeroModes::clusters(const Model& m) {
   }
   if (holds == holds_ && static_cast<int>(cluster_.size()) == n) return;
   holds_ = std::move(holds);
-  std::vector<int> root(n);
-  std::iota(root.begin(), root.end(), 0);
-  const auto find = [&](int k) {
-    while (root[k] != k) k = root[k] = root[root[k]];
-    return k;
-  };
-  for (std::size_t p = 0; p < m.pairs.size(); ++p)
-    if (holds_[p]) {
-      const int a = find(m.pairs[p].i), b = find(m.pairs[p].j);
-      root[std::max(a, b)] = std::min(a, b);
-    }
-  cluster_.assign(n, 0);
+  cluster_ = piece_roots(m, holds_);
   members_.assign(n, {});
-  for (int k = 0; k < n; ++k) members_[cluster_[k] = find(k)].push_back(k);
+  for (int k = 0; k < n; ++k) members_[cluster_[k]].push_back(k);
   // Pieces held by their prescribed components alone (reference rows: their rank does not change)
   // never need pins; the others are looked at in every state.
   loose_.clear();
@@ -117,7 +107,8 @@ int ZeroModes::prescribed_rank(const Model& m, int r, const std::vector<double>*
   return s.rank();
 }
 
-void ZeroModes::find(const Model& m, const std::vector<double>& u, const std::vector<std::array<int, 2>>& contacts) {
+void ZeroModes::find(const Model& m, const std::vector<double>& u, const std::vector<std::array<int, 2>>& contacts,
+                     const std::vector<char>& strict) {
   clusters(m);
   dofs_.clear();
   causes_.clear();
@@ -130,8 +121,9 @@ void ZeroModes::find(const Model& m, const std::vector<double>& u, const std::ve
   std::vector<Span> span(L, Span(3));
   std::vector<std::vector<Row>> rows(L);  // every row a loose piece has, in the order added
   std::vector<char> held(L, 0), touched(L, 0), constrained(L, 0);
+  const auto sine = [&](int q) { return strict.empty() || !strict[loose_[q]] ? held_sine : strict_sine; };
   const auto add = [&](int q, const Row& v) {
-    if (span[q].add({v[0], v[1], v[2]}, held_sine)) rows[q].push_back(v);
+    if (span[q].add({v[0], v[1], v[2]}, sine(q))) rows[q].push_back(v);
     return span[q].rank() == 3;
   };
   for (int q = 0; q < L; ++q) {
@@ -208,7 +200,7 @@ void ZeroModes::find(const Model& m, const std::vector<double>& u, const std::ve
         const Row v = row(m, d, &u);
         std::vector<double> w(dim, 0.0);
         for (int i = 0; i < 3; ++i) w[offset + i] = v[i];
-        if (!sp.add(std::move(w), held_sine)) continue;  // a pin as nearly held as a contact row is not a new one
+        if (!sp.add(std::move(w), sine(q))) continue;  // a pin as nearly held as a contact row is not a new one
         dofs_.push_back(d);
         // A lone grain's rotation is its own cause; a piece that nothing touches or holds is a rattler.
         causes_.push_back(comp == 2 && members_[r].size() == 1 ? PinCause::rotation
@@ -239,11 +231,13 @@ void ZeroModes::find(const Model& m, const std::vector<double>& u, const std::ve
     }
     for (std::size_t t = 0; t < members.size(); ++t) slot[members[t]] = static_cast<int>(t);
     Span all(dim);
+    double group_sine = held_sine;
+    for (int p : members) group_sine = std::min(group_sine, sine(p));
     for (std::size_t t = 0; t < members.size(); ++t)
       for (const Row& v : rows[members[t]]) {
         std::vector<double> w(dim, 0.0);
         for (int i = 0; i < 3; ++i) w[3 * t + i] = v[i];
-        all.add(std::move(w), held_sine);
+        all.add(std::move(w), group_sine);
       }
     for (std::size_t t = 0; t < members.size(); ++t)
       for (int c : touching[members[t]]) {
@@ -253,7 +247,7 @@ void ZeroModes::find(const Model& m, const std::vector<double>& u, const std::ve
         std::vector<double> w(dim, 0.0);
         const Row vi = normal_row(contacts[c], i, -1.0), vj = normal_row(contacts[c], j, 1.0);
         for (int a = 0; a < 3; ++a) w[3 * slot[qi] + a] += vi[a], w[3 * slot[qj] + a] += vj[a];
-        all.add(std::move(w), held_sine);
+        all.add(std::move(w), group_sine);
       }
     for (std::size_t t = 0; t < members.size(); ++t) pin(members[t], all, 3 * static_cast<int>(t), dim);
     for (int p : members) slot[p] = -1, held[p] = 1;

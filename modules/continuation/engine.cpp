@@ -30,6 +30,7 @@ Tracer::Tracer(const assembly::Model& model, const scene::PathOptions& options, 
 void Tracer::rebuild() {
   if (solver_) past_.add(solver_->stats());
   asm_ = std::make_unique<assembly::Assembler>(m_);
+  asm_->set_pin_tolerance(0.1 * o_.tolerance);
   patterns_seen_ = asm_->patterns();
   solver_ = std::make_unique<linalg::SparseSolver>(solver_options(o_));
   factored_ = false;

@@ -15,6 +15,7 @@ namespace {
 
 // Model building is O(n) but not free; a large lattice says nothing a small one does not.
 constexpr double max_grains = 2000;
+constexpr int max_jammed = 40;
 
 // Packing files only from the fuzzing folder and small: elsewhere the fuzzer could name /proc or a
 // huge file, which would be a test of the machine, not of the reader.
@@ -36,6 +37,8 @@ extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size
     if (s.grains.lattice == scene::Lattice::file ? !packing_allowed(s.grains.file)
                                                  : static_cast<double>(s.grains.nx) * s.grains.ny > max_grains)
       return 0;
+    // The jammed generator minimises dozens of times: a few grains exercise all of it.
+    if (s.grains.lattice == scene::Lattice::jammed && s.grains.count > max_jammed) return 0;
     assembly::build_model(s);
   } catch (const scene::SceneError&) {
   }
