@@ -1,5 +1,5 @@
 // `lagrain bench --jammed`: the jammed generator at several sizes (time, packing fraction, contacts
-// per grain, rattlers), then one Riks step of the cemented packing it made, sheared (README, Jammed packings).
+// per grain, rattlers), then one Riks step of the cemented packing it made, sheared (docs/performance.md, Jammed packings).
 module;
 #include <chrono>
 #include <cstdio>

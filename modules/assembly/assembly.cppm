@@ -124,11 +124,8 @@ class ZeroModes {
   int piece(int grain) const { return cluster_[grain]; }
   const std::vector<int>& dofs() const { return dofs_; }  // unknowns, ascending
   const std::vector<PinCause>& causes() const { return causes_; }
-  // Whether some piece is not held by its constraints (else find() never pins anything).
-  bool any_loose() const { return !loose_.empty(); }
-  void clusters(const Model& model);
-
  private:
+  void clusters(const Model& model);  // the pieces, again only when the holding pairs changed
   std::vector<char> holds_;                  // per pair, as the pieces were last found
   std::vector<int> cluster_;                 // per grain: its piece (the smallest id in it)
   std::vector<std::vector<int>> members_;    // per piece root: its grains
@@ -162,7 +159,7 @@ class Assembler {
   // K_ff v at u in the same strain form (energies::apply), on the free unknowns.
   void apply(const std::vector<double>& u, const std::vector<double>& v, std::vector<double>& out) const;
   const Model& model() const { return model_; }
-  // The zero modes pinned at the last evaluation (README, "Zero modes"): free indices, ascending, and
+  // The zero modes pinned at the last evaluation (docs/model.md, "Zero modes"): free indices, ascending, and
   // why; their rows and columns of K_ff are those of a spring of the pairs' stiffness, their residual
   // and dr/dlambda zero. pin_version() changes whenever the set does.
   const std::vector<int>& pinned() const { return pinned_; }

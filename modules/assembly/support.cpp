@@ -121,7 +121,7 @@ void check_loose(const Model& m, const std::vector<int>& degree, const std::file
   const Pieces p = m.loose == scene::Loose::refuse ? Pieces{} : pieces(m);
   for (int k = 0; k < static_cast<int>(m.grains.size()); ++k) {
     if (degree[k] > 0) continue;
-    // Kept loose grains are pinned until a contact holds them (README, Zero modes): unless a load
+    // Kept loose grains are pinned until a contact holds them (docs/model.md, Zero modes): unless a load
     // drives them, which nothing would balance.
     if (m.loose != scene::Loose::refuse && !p.loaded[k]) continue;
     bool loose = false;
@@ -154,7 +154,7 @@ void check_clusters(const Model& m, const std::vector<int>& degree, const std::f
   const Support support = rigid_support(m, std::vector<char>(m.pairs.size(), 1));
   std::vector<char> pinned(n, 0);
   for (int d : support.pins) pinned[support.cluster[d / 3]] = 1;
-  // Kept loose pieces (nothing prescribed, no load) are pinned until contacts hold them (README, Zero modes).
+  // Kept loose pieces (nothing prescribed, no load) are pinned until contacts hold them (docs/model.md, Zero modes).
   if (m.loose != scene::Loose::refuse) {
     const Pieces p = pieces(m);
     for (int r = 0; r < n; ++r)

@@ -1,4 +1,4 @@
-// lagrain.assembly: the zero modes of a state (README, "Zero modes") — what no bond, active contact or
+// lagrain.assembly: the zero modes of a state (docs/model.md, "Zero modes") — what no bond, active contact or
 // prescribed component holds: the rotation of a grain without bonds (frictionless contact exerts no
 // torque), the rigid motions of a piece that nothing touches (a rattler), and those of a piece whose
 // contacts do not fix it (one contact, or contacts on one line). Each is pinned by a component of

@@ -62,7 +62,7 @@ bool Tracer::settle(Solved& cur, Tangent& t0, std::string& why) {
       for (std::size_t h = 0; h < hits.size(); ++h)
         m_.constants[hits[h].pair] = {(1 - next) * k[h].a, (1 - next) * k[h].b, (1 - next) * k[h].c};
       // K_ff lost stiffness: a factor from before is a stale preconditioner (issue 12). What the
-      // failed pairs leave unheld is pinned by the assembly (README, "Zero modes") once they are gone.
+      // failed pairs leave unheld is pinned by the assembly (docs/model.md, "Zero modes") once they are gone.
       ++model_version_;
       Point y = x;
       hist.clear();

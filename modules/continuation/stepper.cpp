@@ -73,7 +73,7 @@ bool Tracer::advance(const Solved& s0, const Tangent& t0, double sigma, bool lan
     const bool converged = correct(x, &t0, out.iterations, out.history);
     pin_reference_ = nullptr;
     if (!converged) return false;
-    // A component pinned or released within the step (README, Zero modes) moves as the tangent could
+    // A component pinned or released within the step (docs/model.md, Zero modes) moves as the tangent could
     // not foresee: a kink of the path, as a contact that opens, not a jump to another branch.
     if (jumped(x0, predicted, x) && !pins_moved_) return false;
     if (land && crossed_end(x.lambda)) {

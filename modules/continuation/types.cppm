@@ -34,7 +34,7 @@ struct Step {
   std::vector<int> broken;                  // pairs that failed into this state (event = failure)
   std::vector<std::string> criteria;        // for each: "stretch", "slide", "bend" or "energy"
   std::vector<double> u;                    // all 3n unknowns: (ux, uy, rotation) per grain
-  // Zero modes pinned in this state (README, "Zero modes"): unknowns, ascending, and why each
+  // Zero modes pinned in this state (docs/model.md, "Zero modes"): unknowns, ascending, and why each
   // (assembly::PinCause: 0 rotation, 1 rattler, 2 floppy).
   std::vector<int> pinned;
   std::vector<char> pin_causes;
@@ -121,7 +121,7 @@ struct Summary {
   // At each simple bifurcation: the state to start its new branch from (tangent = its direction;
   // flip it for the other half). `diagram` traces them.
   std::vector<PathState> branch_points;
-  // Zero modes (README, "Zero modes"): components pinned in the last state, by cause, and the most
+  // Zero modes (docs/model.md, "Zero modes"): components pinned in the last state, by cause, and the most
   // pinned in one state along the path.
   int pinned_rotation = 0, pinned_rattler = 0, pinned_floppy = 0, pinned = 0;
   std::vector<int> dropped;   // [grains] loose = "drop": the grains removed (ids of the generated packing)

@@ -114,7 +114,7 @@ void RunWriter::add(const continuation::Step& s) {
     }
     io::write_atomic(dir_ / "states" / (step_name(step) + ".csv"), st);
   });
-  // The zero modes pinned in this state (README, "Zero modes"), when there are any.
+  // The zero modes pinned in this state (docs/model.md, "Zero modes"), when there are any.
   if (!s.pinned.empty())
     background_.submit([this, step = s.step, pinned = s.pinned, causes = s.pin_causes] {
       std::string p = "grain,component,cause\n";

@@ -278,7 +278,7 @@ GrainsOptions read_grains(const Table& t, const fs::path& scene_file) {
     t.get("radius") ? t.get("radius")->fail(jammed ? fmt::format("makes the packing span beyond 1e150 with count = {}", g.count)
                                                    : fmt::format("makes the lattice span beyond 1e150 with nx = {}, ny = {}", g.nx, g.ny))
                     : t.fail("the lattice spans beyond 1e150");
-  // A jammed packing's contacts touch to the bisection's 1e-5 (README, Jammed packings): bonded within 1e-4.
+  // A jammed packing's contacts touch to the bisection's 1e-5 (docs/guide.md, Jammed packings): bonded within 1e-4.
   if (jammed) g.contact_tolerance = 1e-4;
   t.read("contact_tolerance", g.contact_tolerance, between(0, 1, false, true));
   t.read("loose", g.loose, loose_choices);

@@ -26,7 +26,7 @@ enum class Lattice { square, hexagonal, file, jammed };
 
 // Grains that no interaction joins to the rest and nothing prescribes (rattlers, floating pieces).
 enum class Loose {
-  pin,     // kept; what no bond or contact holds is pinned until something does (README, Zero modes)
+  pin,     // kept; what no bond or contact holds is pinned until something does (docs/model.md, Zero modes)
   drop,    // removed from the model (listed in the summary)
   refuse,  // the scene is an error
 };
