@@ -230,6 +230,8 @@ double seconds(Clock::time_point a, Clock::time_point b) { return std::chrono::d
 
 }  // namespace
 
+double since(Clock::time_point t0) { return seconds(t0, Clock::now()); }
+
 int bench(const BenchOptions& o) {
   if (o.factorizations) {
     // The serving ranks share this machine's cores with rank 0 (which sets its own per solver).

@@ -2,6 +2,7 @@
 // the data flow, the only module that sees all the others.
 module;
 #include <array>
+#include <chrono>
 #include <filesystem>
 #include <functional>
 #include <stdexcept>
@@ -144,6 +145,11 @@ ModelCurve model_curve(const scene::Scene& scene, const std::vector<std::string>
 scene::Scene with_constants(scene::Scene scene, const std::vector<std::string>& params, const std::vector<double>& values);
 std::vector<double> constants_of(scene::Scene scene, const std::vector<std::string>& params);
 
+}  // namespace lagrain::app
+
+namespace lagrain::app {
+// The benchmarks' stopwatch: seconds on the steady clock since t0 (app.cpp; not exported).
+double since(std::chrono::steady_clock::time_point t0);
 }  // namespace lagrain::app
 
 namespace lagrain::app {

@@ -20,8 +20,6 @@ namespace {
 
 using Clock = std::chrono::steady_clock;
 
-double since(Clock::time_point t0) { return std::chrono::duration<double>(Clock::now() - t0).count(); }
-
 std::string per_rank(const std::vector<double>& mib) {
   std::string s;
   for (std::size_t r = 0; r < mib.size(); ++r) s += (r ? " / " : "") + std::to_string(static_cast<long>(std::lround(mib[r])));

@@ -11,12 +11,7 @@ import lagrain.continuation;
 
 namespace lagrain::app {
 
-namespace {
-
 using Clock = std::chrono::steady_clock;
-double since(Clock::time_point a) { return std::chrono::duration<double>(Clock::now() - a).count(); }
-
-}  // namespace
 
 scene::Scene jammed_shear(int count) {
   scene::Scene sc;

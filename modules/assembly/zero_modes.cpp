@@ -8,6 +8,7 @@ module;
 #include <array>
 #include <cmath>
 #include <numeric>
+#include <utility>
 #include <vector>
 module lagrain.assembly;
 
@@ -186,14 +187,13 @@ void ZeroModes::find(const Model& m, const std::vector<double>& u, const std::ve
   const auto pin = [&](int q, Span& sp, int offset, int dim) {
     const int r = loose_[q];
     const auto& c = centroid_[r];
-    std::vector<int> order = members_[r];
-    std::vector<double> d2(n, 0.0);
-    for (int k : order) {
+    std::vector<std::pair<double, int>> order;  // (squared distance to the centroid, grain): the piece's own
+    for (int k : members_[r]) {
       const double x = m.grains[k].x + u[3 * k] - c[0], y = m.grains[k].y + u[3 * k + 1] - c[1];
-      d2[k] = x * x + y * y;
+      order.push_back({x * x + y * y, k});
     }
-    std::stable_sort(order.begin(), order.end(), [&](int a, int b) { return d2[a] < d2[b]; });
-    for (int k : order)
+    std::stable_sort(order.begin(), order.end(), [](const auto& a, const auto& b) { return a.first < b.first; });
+    for (const auto& [dist, k] : order)
       for (int comp = 0; comp < 3 && sp.rank() < dim; ++comp) {
         const int d = 3 * k + comp;
         if (m.free_index[d] < 0) continue;

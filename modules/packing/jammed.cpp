@@ -66,14 +66,14 @@ class Jammer {
     scale(hi);
     build();
     count_contacts(rep);
-    const double c = shrink();
-    rep.packing_fraction = hi * c * c;
+    shrunk_ = shrink();
+    rep.packing_fraction = hi * shrunk_ * shrunk_;
     return rep;
   }
 
-  // The jammed state shrunk so that nothing overlaps, scaled so that the small radius is `radius`.
+  // The jammed state shrunk so that nothing overlaps, scaled so that the small radius is `radius` (after run()).
   std::vector<geometry::Grain> grains(double radius) const {
-    const double f = radius / (s_ * shrink()), large = radius * rho_[n_ > 1 ? 1 : 0];
+    const double f = radius / (s_ * shrunk_), large = radius * rho_[n_ > 1 ? 1 : 0];
     std::vector<geometry::Grain> g(n_);
     for (int k = 0; k < n_; ++k) g[k] = {f * x_[2 * k], f * x_[2 * k + 1], k % 2 ? large : radius};
     return g;
@@ -84,6 +84,7 @@ class Jammer {
   std::vector<double> rho_, r_;  // radii at unit scale; current radii s * rho
   std::vector<double> x_, g_;    // centres and the energy's gradient (x, y per grain)
   double width_ = 1, height_ = 1, area_ = 0, s_ = 1;
+  double shrunk_ = 1;  // run()'s factor on every radius that leaves no overlap
   std::vector<std::array<int, 2>> near_;  // pairs within r_i + r_j + skin at the last build, sorted
   std::vector<double> built_at_;
   linalg::SymmetricMatrix H_;              // the Hessian's upper triangle on near_'s pattern
