@@ -3,6 +3,7 @@
 #include <catch2/catch.hpp>
 #include <unistd.h>
 
+#include <algorithm>
 #include <filesystem>
 #include <fstream>
 #include <optional>
@@ -199,4 +200,28 @@ TEST_CASE("HugeLatticeRefusedBeforeAllocating") {
   CHECK_THROWS_WITH(scene::parse_scene("[grains]\nny = 2147483647\n", "s.toml"),
                     Contains("key 'grains.ny': grains.nx * grains.ny = 10 * 2147483647 = 21474836470 grains"));
   CHECK_NOTHROW(scene::parse_scene("[grains]\nnx = 5000\nny = 10000\n", "s.toml"));  // exactly the limit
+}
+
+TEST_CASE("LooseDropRemovesTheLoosePiecesRenumbersTheRestAndKeepsTheirConstraints") {
+  // A chain 0-1-2-4 (grain 4 at x = 3) and a lone grain 3: dropped, grain 4 becomes grain 3 and keeps
+  // its prescribed x; with "pin" it stays, pinned; with "refuse" the scene is refused naming it.
+  const TempDir dir;
+  auto s = packing(dir, "0,0,0.5\n1,0,0.5\n2,0,0.5\n7,3,0.5\n3,0,0.5\n");
+  s.constraints.push_back(on_ids({0}, 0.0, 0.0, 0.0));
+  s.constraints.push_back(on_ids({4}, 0.1, 0.0, 0.0));
+  CHECK_THAT(refusal(s), Contains("grain 3 has no interaction"));
+  s.grains.loose = scene::Loose::drop;
+  const auto m = assembly::build_model(s);
+  REQUIRE(m.grains.size() == 4);
+  CHECK(m.dropped == std::vector<int>{3});
+  CHECK(m.grains[3].x == 3.0);
+  CHECK(m.pairs.size() == 3);
+  CHECK(m.pairs.back().i == 2);
+  CHECK(m.pairs.back().j == 3);
+  const auto x = std::find(m.prescribed_dofs.begin(), m.prescribed_dofs.end(), 3 * 3);
+  REQUIRE(x != m.prescribed_dofs.end());
+  CHECK(m.ubar[x - m.prescribed_dofs.begin()] == 0.1);
+  CHECK(m.free() == 6);  // grains 1 and 2
+  s.grains.loose = scene::Loose::pin;
+  CHECK(assembly::build_model(s).grains.size() == 5);
 }
