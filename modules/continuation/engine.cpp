@@ -21,6 +21,9 @@ namespace lagrain::continuation {
 Tracer::Tracer(const assembly::Model& model, const scene::PathOptions& options, const Observer& observer,
                const CheckpointSink& checkpoint)
     : m_(model), o_(options), observer_(observer), checkpoint_(checkpoint), riks_(options.method == scene::Method::riks),
+      // With failure the path is the loading's: an unstable branch would fail pairs it never reaches.
+      snapping_(riks_ && (options.unstable == scene::Unstable::snap ||
+                          (options.unstable == scene::Unstable::automatic && !model.limits.empty()))),
       dir_(options.lambda_end > 0 ? 1 : -1), active_(model.pairs.size(), 1) {
   rebuild();
   summary_ = describe(m_, o_, asm_->colours(), riks_ ? "riks" : "newton");
@@ -52,7 +55,7 @@ bool Tracer::evaluate(Point& x) {
 
 linalg::FactorStatus Tracer::factorize(Refactor why) { return factorize(asm_->matrix(), why); }
 
-linalg::FactorStatus Tracer::factorize(const linalg::SymmetricMatrix& K, Refactor why) {
+linalg::FactorStatus Tracer::factorize(const linalg::SymmetricMatrix& K, Refactor why, bool definite_only) {
   if (m_.free() == 0) {  // everything prescribed (an assembly failed to pieces): nothing to factorise
     negative_ = 0;
     return linalg::FactorStatus::positive_definite;
@@ -62,11 +65,11 @@ linalg::FactorStatus Tracer::factorize(const linalg::SymmetricMatrix& K, Refacto
     patterns_seen_ = asm_->patterns();
   }
   ++reasons_[static_cast<int>(why)];
-  const auto s = solver_->factorize(K);
+  const auto s = definite_only ? solver_->factorize_definite(K) : solver_->factorize(K);
   ++factor_count_;
   factor_rl_ = ev_.dr_dlambda, factor_evaluation_ = evaluations_;  // for border()
   negative_ = solver_->negative_eigenvalues();
-  factored_ = s != linalg::FactorStatus::singular;
+  factored_ = definite_only ? s == linalg::FactorStatus::positive_definite : s != linalg::FactorStatus::singular;
   factor_contacts_ = ev_.contacts, factor_version_ = model_version_, factor_pins_ = asm_->pin_version();
   return s;
 }
@@ -205,6 +208,7 @@ void Tracer::keep(Solved& s) const {
   s.reaction = ev_.reaction;
   s.residual = ev_.relative_residual();
   s.pinned = asm_->pinned_dofs();
+  s.signature = asm_->contact_signature();
   s.pin_causes.clear();
   for (const auto c : asm_->pin_causes()) s.pin_causes.push_back(static_cast<char>(c));
 }

@@ -92,6 +92,7 @@ bool Tracer::settle(Solved& cur, Tangent& t0, std::string& why) {
     out.singular = factorize(Refactor::equilibrium) == linalg::FactorStatus::singular;
     out.negative = negative_;
     oriented_tangent(out, t0);
+    toward_end(out);
     std::vector<std::pair<int, std::string>> broken;
     for (const auto& h : hits) broken.push_back({h.pair, h.criterion});
     if (!record(out, Event::failure, 0, "", broken)) return false;
@@ -107,19 +108,20 @@ bool Tracer::settle(Solved& cur, Tangent& t0, std::string& why) {
 // resting on contacts snaps). Descends the potential at fixed lambda to the next stable state:
 // steps -(K_ff + mu W)^-1 r, kept when Pi does not grow, mu quartered after each kept step and
 // quadrupled after each refused one (Levenberg-Marquardt), so the end is Newton's.
+double Tracer::potential(const Point& x) const { return ev_.energy() - x.lambda * load_displacement(m_, x.u); }
+
 bool Tracer::descend(Point& x, int& iterations, std::vector<double>& history) {
   if (!evaluate(x) || m_.free() == 0) return false;
-  const auto potential = [&](const Point& p) { return ev_.energy() - p.lambda * load_displacement(m_, p.u); };
   double pi = potential(x), rel = ev_.relative_residual(), diagonal = 0;
   const auto& K0 = asm_->matrix();
   for (int f = 0; f < K0.n; ++f) diagonal += std::abs(K0.values[K0.colptr[f + 1] - 1]) / weight_[f];
   double mu = 1e-2 * diagonal / K0.n;
-  for (int it = 0; it < 400; ++it) {
+  for (int it = 0; it < descent_iterations; ++it) {
     history.push_back(rel);
     if (rel <= o_.tolerance) return true;
     linalg::SymmetricMatrix K = asm_->matrix();
     for (int f = 0; f < K.n; ++f) K.values[K.colptr[f + 1] - 1] += mu * weight_[f];  // diagonal: last of its column
-    if (factorize(K, Refactor::descent) != linalg::FactorStatus::positive_definite) {
+    if (factorize(K, Refactor::descent, true) != linalg::FactorStatus::positive_definite) {
       mu *= 4;
       continue;
     }
@@ -129,8 +131,9 @@ bool Tracer::descend(Point& x, int& iterations, std::vector<double>& history) {
     Point y = x;
     for (int f = 0; f < m_.free(); ++f) y.u[m_.free_dofs[f]] += du_[f];
     ++summary_.iterations;
-    const bool finite = evaluate(y);
-    const double pi_y = potential(y), rel_y = ev_.relative_residual();
+    // A grain that would pass through another on the way is a step too long, as on the path.
+    const bool finite = (!m_.contact || assembly::closest_approach(m_, x.u, y.u) >= assembly::closest_allowed) && evaluate(y);
+    const double pi_y = finite ? potential(y) : INFINITY, rel_y = finite ? ev_.relative_residual() : INFINITY;
     // Near the minimum Pi changes below its own round-off: a smaller residual decides there.
     if (finite && (pi_y < pi || (rel_y < rel && pi_y <= pi + 1e-12 * std::abs(pi)))) {
       x = std::move(y), pi = pi_y, rel = rel_y, mu *= 0.25;
@@ -139,6 +142,71 @@ bool Tracer::descend(Point& x, int& iterations, std::vector<double>& history) {
       mu *= 4;
       evaluate(x);
     }
+  }
+  return false;
+}
+
+// A direction of negative curvature of K_ff at x (evaluated there) whose eigenvalue nearest zero is
+// positive: the shift alpha of K_ff + alpha W where the inertia just turns positive (bisection on the
+// factorisations' inertia), then inverse iteration on that factor, whose eigenvalue nearest zero is
+// the negative one shifted. Returns v^T K_ff v of the unit vector (NAN if no shift is found).
+double Tracer::negative_mode(const Point& x, std::vector<double>& mode) {
+  const auto& K0 = asm_->matrix();
+  double diagonal = 0;
+  for (int f = 0; f < K0.n; ++f) diagonal += std::abs(K0.values[K0.colptr[f + 1] - 1]) / weight_[f];
+  diagonal /= std::max(K0.n, 1);
+  const auto definite = [&](double a) {
+    linalg::SymmetricMatrix S = asm_->matrix();
+    for (int f = 0; f < S.n; ++f) S.values[S.colptr[f + 1] - 1] += a * weight_[f];  // diagonal: last of its column
+    return factorize(S, Refactor::descent, true) == linalg::FactorStatus::positive_definite;
+  };
+  double lo = 0, hi = 1e-9 * diagonal;
+  while (!definite(hi)) {
+    lo = hi;
+    if ((hi *= 10) > diagonal) return NAN;
+  }
+  for (int k = 0; k < shift_bisections; ++k) {
+    const double mid = lo > 0 ? std::sqrt(lo * hi) : 0.5 * hi;
+    (definite(mid) ? hi : lo) = mid;
+  }
+  definite(hi);
+  mode.clear();
+  return nearest_eigenvalue(x, mode);
+}
+
+// An unstable state where Riks stalls (its branch ends in a corner of contact, with no smooth way
+// on) snaps, as it would under displacement control: a kick along its unstable mode (the nearest
+// eigenvalue's, else the path's tangent), the sign that lowers the potential, then descent at fixed
+// lambda to an equilibrium below it. Leaves out evaluated there.
+bool Tracer::snap(const Solved& s0, const Tangent& t0, Solved& out) {
+  Point x = s0.x;
+  if (!evaluate(x) || m_.free() == 0 || factorize(Refactor::descent) == linalg::FactorStatus::singular) return false;
+  const double pi0 = potential(x);
+  std::vector<double> mode;
+  double ev = nearest_eigenvalue(x, mode);
+  if (!(ev < 0)) ev = negative_mode(x, mode);
+  if (!(ev < 0)) mode = t0.u;
+  const double size = std::sqrt(wdot(mode, mode) / s0_);
+  if (!(size > 0)) return false;
+  for (double kick = snap_kick * o_.step; kick >= 1e-3 * snap_kick * o_.step; kick *= 0.1) {
+    Point best;
+    double lowest = pi0;
+    for (const double side : {1.0, -1.0}) {
+      Point y = x;
+      for (int f = 0; f < m_.free(); ++f) y.u[m_.free_dofs[f]] += side * kick / size * mode[f];
+      if (!evaluate(y)) continue;
+      if (const double pi = potential(y); pi < lowest) lowest = pi, best = std::move(y);
+    }
+    if (best.u.empty()) continue;
+    int its = 0;
+    std::vector<double> hist;
+    if (!descend(best, its, hist)) return false;
+    out = Solved{};
+    out.x = std::move(best);
+    out.iterations = its;
+    out.history = std::move(hist);
+    keep(out);
+    return true;
   }
   return false;
 }

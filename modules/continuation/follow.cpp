@@ -135,7 +135,11 @@ Summary Tracer::follow(Solved s0, Loop& loop) {
         loop.ds *= 0.5;      // from one branch to another at a branch point; take it in smaller steps
       } else if (!m_.limits.empty() && overload(s1.x.u).ratio >= 1) {
         end = on_failure(s0, std::move(s1), loop);
-      } else if (const Crossing c = crossing(s1, loop); c == Crossing::fold) {
+      } else if (snapping_ && s1.negative > 0 && s0.negative == 0) {
+        end = on_instability(s0, std::move(s1), loop);
+      } else if (const Crossing c = crossing(s1, loop); c != Crossing::none && s1.kinked) {
+        end = on_kink_crossing(s0, std::move(s1), loop);
+      } else if (c == Crossing::fold) {
         end = on_limit(s0, std::move(s1), loop);
       } else if (c == Crossing::turning_branch_point) {
         end = on_turning_branch_point(s0, std::move(s1), loop);
@@ -151,14 +155,16 @@ Summary Tracer::follow(Solved s0, Loop& loop) {
                                                      o_.max_steps, s0.x.lambda));
 }
 
-// A stable path whose Riks steps shrink at kinks of contact (contacts that open and close within a
-// step, grains pinned and released): the next state at fixed lambda, `step` further, by descent of
+// A path whose Riks steps shrink at kinks of contact (contacts that open and close within a step,
+// grains pinned and released). Stable: the next state at fixed lambda, `step` further, by descent of
 // the potential from the last one, as a quasi-static DEM increment would find it; a failure threshold
-// passed on the way is located by bisection on the increment, then settled as any other.
+// passed on the way is located by bisection on the increment, then settled as any other. Unstable:
+// it snaps (Tracer::snap) at its lambda.
 bool Tracer::descent_step(Solved& s0, Loop& loop, std::optional<Summary>& end) {
   const double room = o_.lambda_end - s0.x.lambda;
-  double dl = std::min(std::abs(o_.step * loop.t0.lambda), std::abs(room));
-  if (!(dl > 0) || sign(loop.t0.lambda) * sign(room) < 0) return false;
+  // `step` in lambda, as along the initial tangent (the arc length's scale): near a corner of the path
+  // the tangent's own dlambda/ds goes to zero and would stall the descent as it stalled Riks.
+  double dl = std::min(o_.step, std::abs(room));
   const auto at = [&](double increment, Solved& out) {
     Point y = s0.x;
     y.lambda = std::abs(increment) == std::abs(room) ? o_.lambda_end : s0.x.lambda + dir_ * increment;
@@ -176,12 +182,21 @@ bool Tracer::descent_step(Solved& s0, Loop& loop, std::optional<Summary>& end) {
     return true;
   };
   Solved s1;
-  for (int h = 0; !at(dl, s1); ++h) {
-    if (h == descent_halvings) return false;
-    dl *= 0.5;
+  bool failing = false;
+  if (s0.negative > 0) {  // unstable: it snaps, and the thresholds it passes fail where it lands
+    if (!snap(s0, loop.t0, s1)) return false;
+    failing = !m_.limits.empty() && overload(s1.x.u).ratio >= 1;
+    ++summary_.snaps;
+  } else {
+    if (!(dl > 0)) return false;
+    for (int h = 0; !at(dl, s1); ++h) {
+      if (h == descent_halvings) return false;
+      dl *= 0.5;
+    }
+    failing = !m_.limits.empty() && overload(s1.x.u).ratio >= 1;
+    ++summary_.descents;
   }
-  bool failing = !m_.limits.empty() && overload(s1.x.u).ratio >= 1;
-  if (failing) {  // the first threshold on the way, to locate_tolerance in lambda
+  if (failing && s0.negative == 0) {  // the first threshold on the way, to locate_tolerance in lambda
     double lo = 0, hi = dl;
     Solved below = s0;
     while (hi - lo > locate_tolerance * lambda_scale(s0.x.lambda + hi)) {
@@ -191,12 +206,12 @@ bool Tracer::descent_step(Solved& s0, Loop& loop, std::optional<Summary>& end) {
       if (overload(sm.x.u).ratio >= 1) hi = mid, s1 = std::move(sm);
       else lo = mid, below = std::move(sm);
     }
-    s1.landed = false;
   }
-  ++summary_.descents;
+  s1.landed = s1.landed && !failing;
   s1.singular = factorize(Refactor::equilibrium) == linalg::FactorStatus::singular;
   s1.negative = negative_;
   oriented_tangent(s1, loop.t0);
+  toward_end(s1);
   loop.ds = o_.step;
   if (failing) {
     if (!record(s1, Event::none, arc(s0, s1))) return end = stopped(s1), true;
@@ -215,7 +230,7 @@ bool Tracer::descent_step(Solved& s0, Loop& loop, std::optional<Summary>& end) {
 std::optional<Summary> Tracer::on_cut_back(Solved& s0, const Solved& s1, Loop& loop) {
   ++summary_.cutbacks;
   loop.ds *= 0.5;
-  if (riks_ && m_.contact && loop.ds < descent_below * o_.step && s0.negative == 0 && loop.known.u.empty()) {
+  if (riks_ && m_.contact && loop.ds < descent_below * o_.step && loop.known.u.empty()) {
     std::optional<Summary> end;
     if (descent_step(s0, loop, end)) return end;
   }
@@ -256,7 +271,42 @@ std::optional<Summary> Tracer::on_failure(Solved& s0, Solved s1, Loop& loop) {
   if (m_.free() == 0) return all_prescribed(sc);
   const int negative = sc.negative, lambda_sign = sign(sc.t.lambda);
   go_on(s0, std::move(sc), loop, negative, lambda_sign);
-  return std::nullopt;
+  std::optional<Summary> end;
+  if (snapping_ && negative > 0) descent_step(s0, loop, end);  // the failures left it unstable: it snaps
+  return end;
+}
+
+// unstable = "snap": the step lost stability. Its first unstable state, to kink_resolution in arc
+// length (bisection on the step: the inertia has no root to interpolate), is recorded and snaps to
+// the stable state below at its lambda; where no descent finds one, the path follows the branch.
+std::optional<Summary> Tracer::on_instability(Solved& s0, Solved s1, Loop& loop) {
+  double lo = 0, hi = loop.ds;
+  while (hi - lo > kink_resolution * o_.step) {
+    const double mid = 0.5 * (lo + hi);
+    Solved sm;
+    if (!advance(s0, loop.t0, mid, false, sm) || sm.singular) break;
+    if (sm.negative > 0) hi = mid, s1 = std::move(sm);
+    else lo = mid;
+  }
+  if (!record(s1, Event::none, arc(s0, s1))) return stopped(s1);
+  const int negative = s1.negative, lambda_sign = sign(s1.t.lambda);
+  go_on(s0, std::move(s1), loop, negative, lambda_sign);
+  std::optional<Summary> end;
+  descent_step(s0, loop, end);
+  return end;
+}
+
+// A step across a kink of contact that changed the inertia or turned lambda: first made short enough
+// to tell a critical point of a smooth stretch (a shorter step separates it from the kink) from the
+// kink itself; at kink_resolution the change is the kink's, neither a fold nor a bifurcation, and the
+// path goes on with the new inertia and direction.
+std::optional<Summary> Tracer::on_kink_crossing(Solved& s0, Solved s1, Loop& loop) {
+  if (loop.ds > kink_resolution * o_.step) {
+    loop.ds *= 0.5;
+    return std::nullopt;
+  }
+  ++summary_.kink_crossings;
+  return on_regular(s0, std::move(s1), loop);
 }
 
 std::optional<Summary> Tracer::on_limit(Solved& s0, Solved s1, Loop& loop) {

@@ -9,6 +9,9 @@ export namespace lagrain::continuation {
 
 enum class Method { riks, newton, relax };
 enum class Branch { switch_branch, stay };
+// Where a state loses stability (docs/model.md, "Snaps"): follow the unstable branch (Riks), or snap
+// at fixed lambda to the stable state below; automatic snaps with failure thresholds, else follows.
+enum class Unstable { automatic, follow, snap };
 // How the corrector solves its Newton systems (docs/model.md, "Linear systems of the corrector").
 enum class LinearSolver { direct, krylov };
 // Who factorises K_ff: automatic is CHOLMOD on one process, MUMPS under an MPI launcher with more ranks.
@@ -25,6 +28,7 @@ struct PathOptions {
   double min_step = 1e-9;       // relative to `step`: cut-backs stop here and the run fails; in (0, 1]
   double max_step = 10.0;       // relative to `step`: growth stops here; >= 1
   Branch branch = Branch::switch_branch;  // at a simple bifurcation
+  Unstable unstable = Unstable::automatic;  // where a state loses stability
   double relax_tolerance = 1e-6;      // relax: relative residual (as `tolerance`) that ends FIRE at a lambda; in (0, 1)
   int relax_max_iterations = 1000000; // relax: FIRE iterations per lambda before the run fails; >= 1
   // krylov: GMRES preconditioned by the factorisation of the last converged state, refactorising

@@ -102,16 +102,14 @@ bool Tracer::advance(const Solved& s0, const Tangent& t0, double sigma, bool lan
   // Contact (issue 11): a grain that would jump past another is a step too long.
   if (m_.contact && assembly::closest_approach(m_, x0.u, x.u) < assembly::closest_allowed) return false;
   out.x = std::move(x);
-  out.kinked = kinked_;
   keep(out);
+  out.kinked = kinked_ || (m_.contact && out.signature != s0.signature);
   // A change of the contact set is a kink of the path, where the trapezoid does not hold (issue 11).
   if (!riks_ && s0.contacts == out.contacts && !same_branch(s0, out)) return false;
   out.singular = factorize(Refactor::equilibrium) == linalg::FactorStatus::singular;
   out.negative = negative_;
   oriented_tangent(out, t0);
-  // Across a kink of contact the new tangent may lean against the old one (a pinned grain's motion
-  // was most of it): between two stable states, where no fold can lie, it goes on in lambda as before.
-  if (out.kinked && out.negative == 0 && s0.negative == 0 && sign(out.t.lambda) * sign(t0.lambda) < 0) flip(out.t);
+  if (out.kinked) orient_at_kink(s0, out);
   return true;
 }
 

@@ -68,7 +68,11 @@ std::string Summary::full() const {
   row("final lambda", fmt::format("{:.17g}", final_lambda));
   row("corrector iterations", fmt::format("{}", iterations));
   row("cut-backs", fmt::format("{}", cutbacks));
-  row("descent steps", fmt::format("{} (at fixed lambda, past kinks of contact: docs/model.md, Zero modes)", descents));
+  row("descent steps", fmt::format("{} (at fixed lambda, past kinks of contact: docs/model.md, Kinks of contact)", descents));
+  row("kink crossings", fmt::format("{} (steps across a kink of contact that changed the inertia or turned lambda: not "
+                                    "critical points; docs/model.md, Kinks of contact)", kink_crossings));
+  row("snaps", fmt::format("{} (unstable states left at fixed lambda for the stable state below: "
+                           "docs/model.md, Snaps)", snaps));
   row("factorisations / solves", fmt::format("{} / {}", factorizations, solves));
   row("numeric factorisations", fmt::format("{}", factorizations));
   std::string why;

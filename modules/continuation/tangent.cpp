@@ -8,10 +8,12 @@
 module;
 #include <algorithm>
 #include <cmath>
+#include <iterator>
 #include <vector>
 module lagrain.continuation;
 import :tracer;
 import lagrain.linalg;
+import lagrain.assembly;
 
 namespace lagrain::continuation {
 
@@ -85,5 +87,41 @@ Tangent Tracer::bordered_tangent(const Tangent& t0, bool singular) {
 }
 
 void Tracer::oriented_tangent(Solved& s, const Tangent& t0) { s.t = bordered_tangent(t0, s.singular); }
+
+// A state reached by a jump (failures settled, a descent) starts a branch of its own: where it is
+// stable, the load goes on towards lambda_end (along the old tangent it may unload instead, since
+// the failed pairs' grains moved the other way).
+void Tracer::toward_end(Solved& s) {
+  if (s.negative == 0 && s.t.lambda * dir_ < 0) flip(s.t);
+}
+
+// Across a kink of contact the old tangent cannot orient the new one: the grains a contact stops (or
+// frees) move most of it. A stable state goes on towards lambda_end, as its load asks (a strict
+// minimum persists under more load). An unstable one goes on along the piece of the new contact set
+// that leaves the kink: a contact that closed within the step keeps closing along it, one that opened
+// keeps opening (the other orientation runs back into the old set's domain, where Newton chatters).
+void Tracer::orient_at_kink(const Solved& s0, Solved& s1) {
+  if (s1.negative == 0) return toward_end(s1);
+  const auto before = assembly::active_contacts(m_, s0.x.u), after = assembly::active_contacts(m_, s1.x.u);
+  std::vector<double> v(m_.dofs(), 0.0);  // d u / d s along s1's tangent, every unknown
+  for (int f = 0; f < m_.free(); ++f) v[m_.free_dofs[f]] = s1.t.u[f];
+  for (std::size_t k = 0; k < m_.prescribed_dofs.size(); ++k) v[m_.prescribed_dofs[k]] = s1.t.lambda * m_.ubar[k];
+  const auto closing = [&](const assembly::Contact& c) {  // d overlap / d s, relative to r_i + r_j
+    const auto& gi = m_.grains[c.i];
+    const auto& gj = m_.grains[c.j];
+    const double dx = gj.x + s1.x.u[3 * c.j] - gi.x - s1.x.u[3 * c.i], dy = gj.y + s1.x.u[3 * c.j + 1] - gi.y - s1.x.u[3 * c.i + 1];
+    const double d = std::hypot(dx, dy);
+    return -(dx * (v[3 * c.j] - v[3 * c.i]) + dy * (v[3 * c.j + 1] - v[3 * c.i + 1])) / (d * (gi.radius + gj.radius));
+  };
+  const auto less = [](const assembly::Contact& a, const assembly::Contact& b) { return a.i != b.i ? a.i < b.i : a.j < b.j; };
+  double vote = 0;  // > 0: the new contacts close and the lost ones open along s1.t
+  std::vector<assembly::Contact> changed;
+  std::set_difference(after.begin(), after.end(), before.begin(), before.end(), std::back_inserter(changed), less);
+  for (const auto& c : changed) vote += closing(c);
+  changed.clear();
+  std::set_difference(before.begin(), before.end(), after.begin(), after.end(), std::back_inserter(changed), less);
+  for (const auto& c : changed) vote -= closing(c);
+  if (vote < 0) flip(s1.t);
+}
 
 }  // namespace lagrain::continuation

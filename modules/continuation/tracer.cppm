@@ -68,7 +68,17 @@ inline constexpr double max_turn = 0.8;
 // and close, grains pinned and released) is taken instead at fixed lambda by descent to the nearest
 // minimum of the potential, `step` further along lambda (halved until it converges).
 inline constexpr double descent_below = 1.0 / 64;
-inline constexpr int descent_halvings = 6;
+inline constexpr int descent_halvings = 12;
+// A snap's kick along the unstable mode, in arc length relative to `step`: tried at this size, then
+// ten and a hundred times smaller, until one sign lowers the potential.
+inline constexpr double snap_kick = 0.1;
+// Bisections of the shift that finds an unstable state's negative mode (each one factorisation).
+inline constexpr int shift_bisections = 12;
+// A descent's iterations at most.
+inline constexpr int descent_iterations = 400;
+// A step across a kink of contact whose inertia or lambda direction changed is halved down to this
+// (relative to `step`) before the change is taken for the kink's rather than a critical point's.
+inline constexpr double kink_resolution = 1e-3;
 // Branch switching: the first step is halved at most this many times until it leaves the known branch.
 inline constexpr int switch_tries = 5;
 
@@ -118,6 +128,7 @@ struct Solved {
   double mu = NAN;          // eigenvalue of K_ff nearest zero, when it was computed
   std::vector<double> mode; // its eigenvector (free components, unit 2-norm)
   bool kinked = false;      // the corrector crossed a kink of contact (the active set or the pins changed)
+  std::uint64_t signature = 0;  // the active contacts and pins there (Assembler::contact_signature)
   std::vector<int> pinned;  // zero modes pinned there (unknowns) and why (assembly::PinCause)
   std::vector<char> pin_causes;
 };
@@ -172,7 +183,8 @@ class Tracer {
   void rebuild();
   bool evaluate(Point& x);
   linalg::FactorStatus factorize(Refactor why);
-  linalg::FactorStatus factorize(const linalg::SymmetricMatrix& K, Refactor why);
+  // definite_only: whether K is positive definite, with no inertia (SparseSolver::factorize_definite).
+  linalg::FactorStatus factorize(const linalg::SymmetricMatrix& K, Refactor why, bool definite_only = false);
   double wdot(const std::vector<double>& a, const std::vector<double>& b) const;
   double mdot(const Tangent& a, const Tangent& b) const;
   std::vector<double> velocity(const std::vector<double>& rl);
@@ -180,6 +192,8 @@ class Tracer {
   Tangent normalised(Tangent t) const;
   void setup_norm();
   static void flip(Tangent& t);
+  void toward_end(Solved& s);
+  void orient_at_kink(const Solved& s0, Solved& s1);
   double nearest_eigenvalue(const Point& x, std::vector<double>& mode);
   double largest_entry() const;  // max |K_ff| of the current matrix
   void keep(Solved& s) const;
@@ -224,6 +238,9 @@ class Tracer {
   Solved locate_failure(const Solved& s0, const Tangent& t0, double ds, Solved s1);
   bool settle(Solved& cur, Tangent& t0, std::string& why);
   bool descend(Point& x, int& iterations, std::vector<double>& history);
+  bool snap(const Solved& s0, const Tangent& t0, Solved& out);
+  double negative_mode(const Point& x, std::vector<double>& mode);
+  double potential(const Point& x) const;
 
   // follow.cpp: the path loop and its events (a value ends the path), recording, the path state.
   Summary follow(Solved s0, Loop& loop);
@@ -233,6 +250,8 @@ class Tracer {
   std::optional<Summary> on_failure(Solved& s0, Solved s1, Loop& loop);
   Crossing crossing(const Solved& s1, const Loop& loop) const;
   std::optional<Summary> on_limit(Solved& s0, Solved s1, Loop& loop);
+  std::optional<Summary> on_kink_crossing(Solved& s0, Solved s1, Loop& loop);
+  std::optional<Summary> on_instability(Solved& s0, Solved s1, Loop& loop);
   std::optional<Summary> on_turning_branch_point(Solved& s0, Solved s1, Loop& loop);
   std::optional<Summary> on_bifurcation(Solved& s0, Solved s1, Loop& loop);
   std::optional<Summary> on_switch(Solved& s0, Loop& loop);
@@ -252,6 +271,7 @@ class Tracer {
   linalg::SolverStats past_;  // of solvers replaced after pinning
   assembly::Evaluation ev_;
   const bool riks_;
+  const bool snapping_;  // unstable = "snap" (or automatic, with failure): states that lose stability snap
   const int dir_;
   std::vector<char> active_;  // per pair: not failed
   std::vector<double> weight_, rhs_, du_, mode_;

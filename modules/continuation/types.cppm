@@ -115,6 +115,8 @@ struct Summary {
   int iterations = 0;         // all corrector iterations, including failed attempts
   int cutbacks = 0;
   int descents = 0;           // steps taken by descent at fixed lambda where Riks met kinks of contact
+  int kink_crossings = 0;     // steps across a kink of contact where the inertia or lambda's direction changed
+  int snaps = 0;              // unstable states where Riks stalled, left by descent along the unstable mode
   double final_lambda = 0;
   std::vector<CriticalPoint> critical;
   std::vector<Break> broken;  // failed interactions, in order

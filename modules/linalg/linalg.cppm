@@ -81,6 +81,11 @@ class SparseSolver {
 
   // Factorises A (the pattern must stay the one of the first call). Never throws on numerics.
   FactorStatus factorize(const SymmetricMatrix& A);
+  // Whether A is positive definite, by a supernodal LL^T alone where CHOLMOD chose one (a damped
+  // descent's trial shifts need no inertia, and the LDL^T that factorize() falls back to is the slow
+  // one): positive_definite with the factor, else indefinite and no factor until the next call.
+  // Elsewhere (simplicial, Eigen, MUMPS) as factorize().
+  FactorStatus factorize_definite(const SymmetricMatrix& A);
   // Forgets the symbolic analysis: the next factorize analyses A's new pattern (contact grew it).
   void new_pattern();
   // Number of negative eigenvalues of the last factorised matrix; when it is singular, of those

@@ -220,40 +220,34 @@ struct SparseSolver::Impl {
     return status_of(negative, zero);
   }
 
-  FactorStatus factorize(const SymmetricMatrix& A) {
-    single_state = Single::untried;
-    if (options.backend == Backend::eigen) return factorize_eigen(A);
-    if (mumps) return mumps->factorize(A, stats, negative);
-    cholmod_sparse s = view(A);
+  // The symbolic analyses CHOLMOD's factorisations need, on their first use.
+  void analyse(const SymmetricMatrix& A) {
     if (options.backend == Backend::automatic && !cholesky && !ldlt) {
       cholmod_factor* L = analyze(A, CHOLMOD_AUTO);
       (L->is_super ? cholesky : ldlt) = L;  // a simplicial choice is used as the LDL^T itself
     }
     if (options.backend == Backend::supernodal && !cholesky) cholesky = analyze(A, CHOLMOD_SUPERNODAL);
+  }
+
+  FactorStatus factorize_definite(const SymmetricMatrix& A) {
+    if (options.backend == Backend::eigen || mumps) return factorize(A);
+    analyse(A);
+    if (!cholesky || options.backend == Backend::simplicial) return factorize(A);
+    single_state = Single::untried;
+    cholmod_sparse s = view(A);
+    if (supernodal(s)) return FactorStatus::positive_definite;
+    active = nullptr;
+    return FactorStatus::indefinite;
+  }
+
+  FactorStatus factorize(const SymmetricMatrix& A) {
+    single_state = Single::untried;
+    if (options.backend == Backend::eigen) return factorize_eigen(A);
+    if (mumps) return mumps->factorize(A, stats, negative);
+    cholmod_sparse s = view(A);
+    analyse(A);
     if (cholesky && options.backend != Backend::simplicial) {
-      const auto t1 = std::chrono::steady_clock::now();
-      common.final_ll = 1;
-      {
-        // CHOLMOD's own OpenMP loops are tiny (one region per supernode: ~25 000 forks and joins per
-        // factorisation at 10^4 grains) and save nothing measurable; under load every join waits for a
-        // descheduled thread. Serial inside, the BLAS does the work (docs/performance.md, Threads).
-        const int levels = omp_get_max_active_levels();
-        omp_set_max_active_levels(0);
-        blas_threads(threads().used);  // the solves left it at one
-        cholmod_factorize(&s, cholesky, &common);
-        omp_set_max_active_levels(levels);
-        blas_threads(1);  // before blas_rest: OpenBLAS's setter starts a stopped pool at its count
-        blas_rest();
-      }
-      stats.factorize_seconds += seconds_since(t1);  // counted whether or not it succeeds
-      ++stats.factorizations;
-      if (common.status == CHOLMOD_OK && cholesky->minor == cholesky->n) {
-        stats.factor_nonzeros = common.lnz;
-        stats.used = "supernodal LL^T";
-        active = cholesky;
-        negative = 0;
-        return FactorStatus::positive_definite;
-      }
+      if (supernodal(s)) return FactorStatus::positive_definite;
       ++stats.fallbacks;  // not positive definite: a second factorisation follows
     }
     // Not positive definite (or asked for): LDL^T without pivoting; D's signs give the inertia.
@@ -273,6 +267,30 @@ struct SparseSolver::Impl {
     // Simplicial LDL^T keeps D on L's diagonal.
     negative = count_negative(ldlt->minor, [&](std::size_t j) { return Lx[Lp[j]]; }, options.zero_pivot, zero);
     return status_of(negative, zero);
+  }
+
+  // Supernodal LL^T of s into `cholesky`; true (and the active factor) when s is positive definite.
+  bool supernodal(cholmod_sparse& s) {
+    const auto t1 = std::chrono::steady_clock::now();
+    common.final_ll = 1;
+    // CHOLMOD's own OpenMP loops are tiny (one region per supernode: ~25 000 forks and joins per
+    // factorisation at 10^4 grains) and save nothing measurable; under load every join waits for a
+    // descheduled thread. Serial inside, the BLAS does the work (docs/performance.md, Threads).
+    const int levels = omp_get_max_active_levels();
+    omp_set_max_active_levels(0);
+    blas_threads(threads().used);  // the solves left it at one
+    cholmod_factorize(&s, cholesky, &common);
+    omp_set_max_active_levels(levels);
+    blas_threads(1);  // before blas_rest: OpenBLAS's setter starts a stopped pool at its count
+    blas_rest();
+    stats.factorize_seconds += seconds_since(t1);  // counted whether or not it succeeds
+    ++stats.factorizations;
+    if (common.status != CHOLMOD_OK || cholesky->minor != cholesky->n) return false;
+    stats.factor_nonzeros = common.lnz;
+    stats.used = "supernodal LL^T";
+    active = cholesky;
+    negative = 0;
+    return true;
   }
 
   SolveStatus solve(const std::vector<double>& b, std::vector<double>& out) {
@@ -371,6 +389,7 @@ SparseSolver::SparseSolver(SolverOptions options) {
 }
 SparseSolver::~SparseSolver() = default;
 FactorStatus SparseSolver::factorize(const SymmetricMatrix& A) { return impl_->factorize(A); }
+FactorStatus SparseSolver::factorize_definite(const SymmetricMatrix& A) { return impl_->factorize_definite(A); }
 void SparseSolver::new_pattern() {
   cholmod_free_factor(&impl_->cholesky, &impl_->common);
   cholmod_free_factor(&impl_->ldlt, &impl_->common);

@@ -49,6 +49,7 @@ constexpr Choice<SelectKind> select_kinds[] = {
 constexpr Choice<Method> methods[] = {
     {"riks", Method::riks}, {"newton", Method::newton}, {"relax", Method::relax}};
 constexpr Choice<Branch> branches[] = {{"switch", Branch::switch_branch}, {"stay", Branch::stay}};
+constexpr Choice<Unstable> unstables[] = {{"follow", Unstable::follow}, {"snap", Unstable::snap}};
 constexpr Choice<LinearSolver> linear_solvers[] = {{"direct", LinearSolver::direct}, {"krylov", LinearSolver::krylov}};
 constexpr Choice<Factorization> factorizations[] = {{"cholmod", Factorization::cholmod}, {"mumps", Factorization::mumps}};
 constexpr Choice<ColorField> colors[] = {
@@ -197,6 +198,9 @@ std::vector<Key> make_keys() {
        at_least(1).text()},
       {"[path]", "branch", "string", text(branches, p.branch),
        "at a simple bifurcation: \"switch\" to the new branch or \"stay\" on the current one (riks)", one_of(branches)},
+      {"[path]", "unstable", "string", "\"snap\" with [failure], else \"follow\"",
+       "where a state loses stability (riks): \"follow\" the unstable branch, or \"snap\" at fixed lambda to the stable "
+       "state below, as under displacement control (docs/model.md, Snaps)", one_of(unstables)},
       {"[path]", "relax_tolerance", "float", text(p.relax_tolerance),
        "relax: relative residual at which FIRE stops at each lambda", between(0, 1, true, true).text()},
       {"[path]", "relax_max_iterations", "integer", text(p.relax_max_iterations),
@@ -410,6 +414,7 @@ PathOptions read_path(const Table& t) {
   t.read("min_step", p.min_step);
   t.read("max_step", p.max_step);
   t.read("branch", p.branch, branches);
+  t.read("unstable", p.unstable, unstables);
   t.read("relax_tolerance", p.relax_tolerance);
   t.read("relax_max_iterations", p.relax_max_iterations, {});
   t.read("threads", p.threads, {});

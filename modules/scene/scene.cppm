@@ -107,6 +107,7 @@ struct Load {
 // their validate()); the scene names them as it always has.
 using continuation::Method;
 using continuation::Branch;
+using continuation::Unstable;
 using continuation::LinearSolver;
 using continuation::Factorization;
 using continuation::PathOptions;
