@@ -69,6 +69,15 @@ void require_equilibria_with_true_inertia(const assembly::Model& m, const Traced
   REQUIRE(testing::first_false_step(m, t.steps, tolerance) == "");
 }
 
+// The arch in series with a soft T of cantilevers: pulling the T's tips down, the prescribed
+// displacement itself has to go back while the arch snaps (a snap-back).
+assembly::Model snap_back_arch() {
+  auto sc = testing::arch(21, 40.0, 10);
+  sc.constraints.push_back(testing::constrain(SelectKind::ids, {31, 41}, std::nullopt, -8.0, std::nullopt));
+  sc.contact.enabled = false;  // the T's arms lie 0.0125 above the arch and would rest on it: a spring at the crown only
+  return assembly::build_model(sc);
+}
+
 }  // namespace
 
 TEST_CASE("EulerColumnBifurcatesWhereTheEigenAnalysisOfItsTrivialPathSays") {
@@ -252,13 +261,8 @@ TEST_CASE("LoadControlStopsAtTheFoldAndKeepsEveryStep") {
   require_equilibria_with_true_inertia(m, t, o.tolerance);
 }
 
-TEST_CASE("RiksTracesASnapBackUnderDisplacementControl") {
-  // The arch in series with a soft T of cantilevers: pulling the T's tips down, the prescribed
-  // displacement itself has to go back while the arch snaps (a snap-back).
-  auto sc = testing::arch(21, 40.0, 10);
-  sc.constraints.push_back(testing::constrain(SelectKind::ids, {31, 41}, std::nullopt, -8.0, std::nullopt));
-  sc.contact.enabled = false;  // the T's arms lie 0.0125 above the arch and would rest on it: a spring at the crown only
-  const auto m = assembly::build_model(sc);
+TEST_CASE("RiksTracesASnapBackUnderDisplacementControlAndUnstableSnapJumpsItAtTheFold") {
+  const auto m = snap_back_arch();
   scene::PathOptions o;
   o.step = 0.02;
   const auto t = trace_all(m, o);
@@ -277,6 +281,34 @@ TEST_CASE("RiksTracesASnapBackUnderDisplacementControl") {
   REQUIRE(n.steps.back().lambda <= folds[0]->lambda * (1 + 1e-6));
   for (std::size_t k = 1; k < n.steps.size(); ++k)  // and it did not jump to the far branch
     REQUIRE(std::abs(n.steps[k].reaction - n.steps[k - 1].reaction) < 0.05);
+  // With unstable = "snap" the state that loses stability (at the first fold) snaps at that lambda
+  // to the stable state below, by a kick along the unstable mode and descent; the branch it lands on
+  // is the one Riks reaches by going round both folds, so both paths end in the same equilibrium.
+  o.unstable = scene::Unstable::snap;
+  const auto snap = trace_all(m, o);
+  REQUIRE(snap.summary.ok());
+  REQUIRE(snap.summary.snaps == 1);
+  REQUIRE(events(snap, continuation::Event::limit).empty());
+  require_equilibria_with_true_inertia(m, snap, o.tolerance);
+  // One unstable state, the first past the fold, then the snapped one at the same lambda.
+  std::size_t k = 0;
+  while (snap.steps[k].negative_eigenvalues == 0) ++k;
+  REQUIRE(k + 1 < snap.steps.size());
+  REQUIRE(snap.steps[k].negative_eigenvalues == 1);
+  REQUIRE(snap.steps[k].lambda == Approx(folds[0]->lambda).epsilon(1e-6));
+  REQUIRE(snap.steps[k + 1].lambda == snap.steps[k].lambda);
+  REQUIRE(snap.steps[k + 1].negative_eigenvalues == 0);
+  REQUIRE(snap.steps[k + 1].reaction < folds[0]->reaction);  // the load it carried dropped: it jumped
+  for (std::size_t q = k + 1; q < snap.steps.size(); ++q) REQUIRE(snap.steps[q].negative_eigenvalues == 0);
+  // lambda never goes back, and the end is Riks's far-branch state, component by component.
+  for (std::size_t q = 1; q < snap.steps.size(); ++q) REQUIRE(snap.steps[q].lambda >= snap.steps[q - 1].lambda);
+  const auto& a = snap.steps.back();
+  const auto& b = t.steps.back();
+  REQUIRE(a.lambda == b.lambda);
+  double size = 0, diff = 0;
+  for (std::size_t d = 0; d < a.u.size(); ++d) size = std::max(size, std::abs(b.u[d])), diff = std::max(diff, std::abs(a.u[d] - b.u[d]));
+  REQUIRE(diff <= 1e-7 * size);
+  REQUIRE(a.reaction == Approx(b.reaction).epsilon(1e-8));
 }
 
 TEST_CASE("StiffnessRatiosOf1e8StillGiveExactEquilibria") {
@@ -327,46 +359,4 @@ TEST_CASE("AFarTooLargeStepIsCutBackAndTheRunStillArrives") {
   REQUIRE(t.summary.cutbacks >= 1);
   const double theta = 2 * M_PI / (n - 1);
   REQUIRE(t.steps.back().energy() == Approx(0.5 * 0.1 * theta * theta * (n - 1)).epsilon(1e-9));
-}
-
-TEST_CASE("UnstableSnapJumpsTheSnapBackAtItsFoldOntoTheBranchRiksReachesAroundIt") {
-  // The snap-back above with unstable = "snap": where the state loses stability (the first fold) it
-  // snaps at that lambda to the stable state below, by a kick along the unstable mode and descent;
-  // the branch it lands on is the one Riks reaches by going round both folds, so both paths end in
-  // the same equilibrium at lambda_end.
-  auto sc = testing::arch(21, 40.0, 10);
-  sc.constraints.push_back(testing::constrain(SelectKind::ids, {31, 41}, std::nullopt, -8.0, std::nullopt));
-  sc.contact.enabled = false;
-  const auto m = assembly::build_model(sc);
-  scene::PathOptions o;
-  o.step = 0.02;
-  const auto follow = trace_all(m, o);
-  REQUIRE(follow.summary.ok());
-  const auto folds = events(follow, continuation::Event::limit);
-  REQUIRE(folds.size() == 2);
-  o.unstable = scene::Unstable::snap;
-  const auto snap = trace_all(m, o);
-  REQUIRE(snap.summary.ok());
-  REQUIRE(snap.summary.snaps == 1);
-  REQUIRE(events(snap, continuation::Event::limit).empty());
-  require_equilibria_with_true_inertia(m, snap, o.tolerance);
-  // One unstable state, the first past the fold, then the snapped one at the same lambda.
-  std::size_t k = 0;
-  while (snap.steps[k].negative_eigenvalues == 0) ++k;
-  REQUIRE(k + 1 < snap.steps.size());
-  REQUIRE(snap.steps[k].negative_eigenvalues == 1);
-  REQUIRE(snap.steps[k].lambda == Approx(folds[0]->lambda).epsilon(1e-6));
-  REQUIRE(snap.steps[k + 1].lambda == snap.steps[k].lambda);
-  REQUIRE(snap.steps[k + 1].negative_eigenvalues == 0);
-  REQUIRE(snap.steps[k + 1].reaction < folds[0]->reaction);  // the load it carried dropped: it jumped
-  for (std::size_t q = k + 1; q < snap.steps.size(); ++q) REQUIRE(snap.steps[q].negative_eigenvalues == 0);
-  // lambda never goes back, and the end is Riks's far-branch state, component by component.
-  for (std::size_t q = 1; q < snap.steps.size(); ++q) REQUIRE(snap.steps[q].lambda >= snap.steps[q - 1].lambda);
-  const auto& a = snap.steps.back();
-  const auto& b = follow.steps.back();
-  REQUIRE(a.lambda == b.lambda);
-  double size = 0, diff = 0;
-  for (std::size_t d = 0; d < a.u.size(); ++d) size = std::max(size, std::abs(b.u[d])), diff = std::max(diff, std::abs(a.u[d] - b.u[d]));
-  REQUIRE(diff <= 1e-7 * size);
-  REQUIRE(a.reaction == Approx(b.reaction).epsilon(1e-8));
 }

@@ -2,6 +2,7 @@
 // states/, each re-evaluated from the pair law alone (no assembler, no solver) against path.csv.
 #include <catch2/catch.hpp>
 #include <algorithm>
+#include <array>
 #include <cmath>
 #include <cstdint>
 #include <cstdio>
@@ -375,4 +376,99 @@ TEST_CASE("EveryNumberIsWrittenIn17SignificantDigitsAndReadsBackToTheSameDouble"
   CHECK(mismatches == 0);
   CHECK(inexact == 0);
   CHECK(output::number(std::nan("")) == "nan");
+}
+
+namespace {
+
+// The gallery's jammed band with other keys in [grains] (count, seeds) and its failure keys.
+std::string jammed_scene(int count, int seed) {
+  std::ifstream in(LAGRAIN_SOURCE_DIR "/gallery/shear-jammed.toml");
+  std::stringstream all;
+  all << in.rdbuf();
+  std::string s = all.str();
+  const auto replace = [&](const std::string& from, const std::string& to) {
+    for (std::size_t at = s.find(from); at != std::string::npos; at = s.find(from, at + to.size())) s.replace(at, from.size(), to);
+  };
+  replace("count = 300", "count = " + std::to_string(count));
+  replace("seed = 3", "seed = " + std::to_string(seed));
+  return s;
+}
+
+// Ballistic deposition (Vold's loose packings): discs of radii uniform in [0.35, 0.65] dropped one by
+// one at a random x over a floor of width w, falling straight down until they touch the floor or a
+// disc already there (no rolling), cut at 3/4 of the 90th percentile height; `rattle` of them are
+// shrunk by 10% (loose: no bond). A fixed LCG: the same file on any machine.
+std::string deposition(int dropped, double w, double rattle, std::uint64_t seed, double& height) {
+  const auto uniform = [&](double lo, double hi) {
+    seed = seed * 6364136223846793005ull + 1442695040888963407ull;
+    return lo + (hi - lo) * static_cast<double>(seed >> 11) * 0x1.0p-53;
+  };
+  std::vector<std::array<double, 3>> discs;
+  for (int k = 0; k < dropped; ++k) {
+    const double r = uniform(0.35, 0.65), x = uniform(r, w - r);
+    double y = r;
+    for (const auto& d : discs)
+      if (std::abs(x - d[0]) < r + d[2]) y = std::max(y, d[1] + std::sqrt((r + d[2]) * (r + d[2]) - (x - d[0]) * (x - d[0])));
+    discs.push_back({x, y, r});
+  }
+  std::vector<double> ys;
+  for (const auto& d : discs) ys.push_back(d[1]);
+  std::sort(ys.begin(), ys.end());
+  const double cut = 0.75 * ys[static_cast<std::size_t>(0.9 * ys.size())];
+  std::ostringstream csv;
+  csv << "x,y,radius\n";
+  csv.precision(17);
+  height = 0;
+  for (const auto& d : discs) {
+    if (d[1] > cut) continue;
+    height = std::max(height, d[1]);
+    csv << d[0] << ',' << d[1] << ',' << (uniform(0, 1) < rattle ? 0.9 : 1.0) * d[2] << '\n';
+  }
+  return csv.str();
+}
+
+}  // namespace
+
+TEST_CASE("AJammedPackingOfAnotherSeedSnapsThroughFailureToTheEndAndStaysAnEquilibrium") {
+  // 200 grains, seed 2: a state that loses stability as its bonds fail snaps (unstable = "snap", the
+  // default with [failure]) instead of unloading along the unstable branch (issue 28).
+  const auto scene = write_scene("jammed-200-2", jammed_scene(200, 2));
+  const fs::path out = scene.parent_path() / "jammed-200-2-out";
+  fs::remove_all(out);
+  REQUIRE(app::run(scene.string(), out.string(), {.frames = false, .quiet = true}) == 0);
+  const auto path = read_csv(out / "path.csv");
+  REQUIRE(num(path.back(), "lambda") == 1.0);
+  // Unstable states are left at once: each is followed by its snap at the same lambda, stable.
+  for (std::size_t k = 0; k + 1 < path.size(); ++k)
+    if (std::stoi(path[k].at("negative_eigenvalues")) > 0) {
+      REQUIRE(num(path[k + 1], "lambda") == num(path[k], "lambda"));
+      REQUIRE(std::stoi(path[k + 1].at("negative_eigenvalues")) == 0);
+    }
+  REQUIRE(read_csv(out / "model" / "broken.csv").size() >= 30);
+  recheck(out, 1.0, 40);
+}
+
+TEST_CASE("ABallisticDepositionWithRattlersShearedThroughFailureReachesTheEndAndStaysAnEquilibrium") {
+  // A loose packing (about two contacts per grain), bonded where touching, some grains shrunk loose,
+  // bottom row clamped and top row moved 3 diameters: every state an equilibrium of intact pairs and
+  // contacts with its inertia, no two unbonded grains closer than 0.8 (r_i + r_j) (issue 28).
+  double height = 0;
+  const fs::path dir = testing::scratch("run-folder");
+  fs::create_directories(dir);
+  std::ofstream(dir / "deposit.csv") << deposition(200, 30.0, 0.03, 7, height);
+  std::string text = jammed_scene(300, 3);
+  text = text.substr(text.find("[interactions]"));
+  const auto put = [&](const std::string& from, const std::string& to) { text.replace(text.find(from), from.size(), to); };
+  put("select = \"bottom\"", "select = \"box\"\nbox = [-1.0, -1.0, 31.0, 0.7]");
+  char top[96];
+  std::snprintf(top, sizeof top, "select = \"box\"\nbox = [-1.0, %.17g, 31.0, %.17g]", height - 1.2, height + 1.0);
+  put("select = \"top\"", top);
+  const auto scene = write_scene("deposit", "[grains]\nlattice = \"file\"\nfile = \"deposit.csv\"\n\n" + text);
+  const fs::path out = scene.parent_path() / "deposit-out";
+  fs::remove_all(out);
+  REQUIRE(app::run(scene.string(), out.string(), {.frames = false, .quiet = true}) == 0);
+  const auto path = read_csv(out / "path.csv");
+  REQUIRE(num(path.back(), "lambda") == 1.0);
+  REQUIRE(read_csv(out / "model" / "broken.csv").size() >= 3);  // trees of bonds rooted on the floor: few cross-links to fail
+  recheck(out, 1.0, 20);
 }
