@@ -162,9 +162,7 @@ Summary Tracer::follow(Solved s0, Loop& loop) {
 // it snaps (Tracer::snap) at its lambda.
 bool Tracer::descent_step(Solved& s0, Loop& loop, std::optional<Summary>& end) {
   const double room = o_.lambda_end - s0.x.lambda;
-  // `step` in lambda, as along the initial tangent (the arc length's scale): near a corner of the path
-  // the tangent's own dlambda/ds goes to zero and would stall the descent as it stalled Riks.
-  double dl = std::min(o_.step, std::abs(room));
+  double dl = std::min(std::abs(o_.step * loop.t0.lambda), std::abs(room));
   const auto at = [&](double increment, Solved& out) {
     Point y = s0.x;
     y.lambda = std::abs(increment) == std::abs(room) ? o_.lambda_end : s0.x.lambda + dir_ * increment;
@@ -188,7 +186,7 @@ bool Tracer::descent_step(Solved& s0, Loop& loop, std::optional<Summary>& end) {
     failing = !m_.limits.empty() && overload(s1.x.u).ratio >= 1;
     ++summary_.snaps;
   } else {
-    if (!(dl > 0)) return false;
+    if (!(dl > 0) || sign(loop.t0.lambda) * sign(room) < 0) return false;
     for (int h = 0; !at(dl, s1); ++h) {
       if (h == descent_halvings) return false;
       dl *= 0.5;

@@ -68,7 +68,7 @@ inline constexpr double max_turn = 0.8;
 // and close, grains pinned and released) is taken instead at fixed lambda by descent to the nearest
 // minimum of the potential, `step` further along lambda (halved until it converges).
 inline constexpr double descent_below = 1.0 / 64;
-inline constexpr int descent_halvings = 12;
+inline constexpr int descent_halvings = 6;
 // A snap's kick along the unstable mode, in arc length relative to `step`: tried at this size, then
 // ten and a hundred times smaller, until one sign lowers the potential.
 inline constexpr double snap_kick = 0.1;
