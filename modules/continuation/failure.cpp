@@ -16,6 +16,20 @@ import lagrain.linalg;
 
 namespace lagrain::continuation {
 
+namespace {
+// sum_f |K_ff| / W_f over the diagonal: the scale of the shifts K + mu W of a damped descent.
+double scaled_diagonal(const linalg::SymmetricMatrix& K, const std::vector<double>& w) {
+  double sum = 0;
+  for (int f = 0; f < K.n; ++f) sum += std::abs(K.values[K.colptr[f + 1] - 1]) / w[f];  // diagonal: last of its column
+  return sum;
+}
+
+linalg::SymmetricMatrix shifted(linalg::SymmetricMatrix K, double mu, const std::vector<double>& w) {
+  for (int f = 0; f < K.n; ++f) K.values[K.colptr[f + 1] - 1] += mu * w[f];
+  return K;
+}
+}  // namespace
+
 // The most loaded pair that can still fail at u; with `hits`, also every pair at >= at_least.
 Overload Tracer::overload(const std::vector<double>& u, std::vector<Overload>* hits, double at_least) const {
   Overload worst;
@@ -112,16 +126,12 @@ double Tracer::potential(const Point& x) const { return ev_.energy() - x.lambda 
 
 bool Tracer::descend(Point& x, int& iterations, std::vector<double>& history) {
   if (!evaluate(x) || m_.free() == 0) return false;
-  double pi = potential(x), rel = ev_.relative_residual(), diagonal = 0;
-  const auto& K0 = asm_->matrix();
-  for (int f = 0; f < K0.n; ++f) diagonal += std::abs(K0.values[K0.colptr[f + 1] - 1]) / weight_[f];
-  double mu = 1e-2 * diagonal / K0.n;
+  double pi = potential(x), rel = ev_.relative_residual();
+  double mu = 1e-2 * scaled_diagonal(asm_->matrix(), weight_) / asm_->matrix().n;
   for (int it = 0; it < descent_iterations; ++it) {
     history.push_back(rel);
     if (rel <= o_.tolerance) return true;
-    linalg::SymmetricMatrix K = asm_->matrix();
-    for (int f = 0; f < K.n; ++f) K.values[K.colptr[f + 1] - 1] += mu * weight_[f];  // diagonal: last of its column
-    if (factorize(K, Refactor::descent, true) != linalg::FactorStatus::positive_definite) {
+    if (factorize(shifted(asm_->matrix(), mu, weight_), Refactor::descent, true) != linalg::FactorStatus::positive_definite) {
       mu *= 4;
       continue;
     }
@@ -151,14 +161,9 @@ bool Tracer::descend(Point& x, int& iterations, std::vector<double>& history) {
 // factorisations' inertia), then inverse iteration on that factor, whose eigenvalue nearest zero is
 // the negative one shifted. Returns v^T K_ff v of the unit vector (NAN if no shift is found).
 double Tracer::negative_mode(const Point& x, std::vector<double>& mode) {
-  const auto& K0 = asm_->matrix();
-  double diagonal = 0;
-  for (int f = 0; f < K0.n; ++f) diagonal += std::abs(K0.values[K0.colptr[f + 1] - 1]) / weight_[f];
-  diagonal /= std::max(K0.n, 1);
+  const double diagonal = scaled_diagonal(asm_->matrix(), weight_) / std::max(asm_->matrix().n, 1);
   const auto definite = [&](double a) {
-    linalg::SymmetricMatrix S = asm_->matrix();
-    for (int f = 0; f < S.n; ++f) S.values[S.colptr[f + 1] - 1] += a * weight_[f];  // diagonal: last of its column
-    return factorize(S, Refactor::descent, true) == linalg::FactorStatus::positive_definite;
+    return factorize(shifted(asm_->matrix(), a, weight_), Refactor::descent, true) == linalg::FactorStatus::positive_definite;
   };
   double lo = 0, hi = 1e-9 * diagonal;
   while (!definite(hi)) {
