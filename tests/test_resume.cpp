@@ -81,11 +81,16 @@ int interrupt_run(const fs::path& scene, const fs::path& out, int rows, int sig)
 int require_whole(const fs::path& out, const std::string& states = "states") {
   const int grains = lines(out / "model" / "grains.csv") - 1;
   int whole = 0;
-  for (const auto& e : fs::directory_iterator(out / states))
-    if (e.path().extension() != ".tmp") {  // a .tmp may be cut anywhere
+  for (const auto& e : fs::directory_iterator(out / states)) {
+    const std::string name = e.path().filename().string();
+    if (e.path().extension() == ".tmp") continue;  // a .tmp may be cut anywhere
+    if (name.rfind("step-", 0) == 0) {
       REQUIRE(lines(e.path()) == grains + 1);
       ++whole;
+    } else {  // contacts-NNNNN.csv, pinned-NNNNN.csv: whole rows (the reader counts each row's cells)
+      REQUIRE(io::read_csv(e.path()).header.size() >= 3);
     }
+  }
   REQUIRE(io::read_csv(out / "path.csv").header.size() == 14);  // the reader refuses a row of other length
   return whole;
 }

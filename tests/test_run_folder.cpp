@@ -121,7 +121,9 @@ void recheck(const fs::path& out, double k, int inertia_every, bool unpinned = f
       }
     // Forces, energies and the free-free Hessian from the pair law, pair by pair, then contacts.
     std::vector<double> force(3 * n, 0.0);
-    std::vector<std::vector<double>> K(3 * n, std::vector<double>(3 * n, 0.0));
+    // The dense Hessian only where the inertia is checked (10^4 unknowns: 0.8 GB a state).
+    const bool inertia = row_index % inertia_every == 0 || row_index + 1 == path.size();
+    std::vector<std::vector<double>> K(inertia ? 3 * n : 0, std::vector<double>(inertia ? 3 * n : 0, 0.0));
     std::vector<std::vector<char>> joined(n, std::vector<char>(n, 0));
     double es = 0, eb = 0, eg = 0, ec = 0;
     int contacts = 0, grazing = 0;  // grazing: overlaps within the states' round-off of the threshold
@@ -142,9 +144,11 @@ void recheck(const fs::path& out, double k, int inertia_every, bool unpinned = f
       const int dof[6] = {3 * i, 3 * i + 1, 3 * i + 2, 3 * j, 3 * j + 1, 3 * j + 2};
       for (int r = 0; r < 6; ++r) {
         force[dof[r]] += gr[r];
-        for (int c = 0; c < 6; ++c) K[dof[r]][dof[c]] += H[r * 6 + c];
+        for (int c = 0; c < 6 && inertia; ++c) K[dof[r]][dof[c]] += H[r * 6 + c];
       }
     }
+    std::vector<double> written = force;  // the pair forces plus the contact forces of contacts-NNNNN.csv
+    std::map<std::pair<int, int>, std::array<double, 2>> found;  // (i, j) -> the contact's gradient on g_j
     double closest = INFINITY;
     for (int i = 0; i < n; ++i)
       for (int j = i + 1; j < n; ++j) {
@@ -157,12 +161,40 @@ void recheck(const fs::path& out, double k, int inertia_every, bool unpinned = f
         if (!e.active()) continue;
         ++contacts;
         ec += e.energy;
+        found[{i, j}] = {gr[2], gr[3]};  // minus the force i exerts on j
         const int dof[4] = {3 * i, 3 * i + 1, 3 * j, 3 * j + 1};
         for (int r = 0; r < 4; ++r) {
           force[dof[r]] += gr[r];
-          for (int c = 0; c < 4; ++c) K[dof[r]][dof[c]] += H[r * 4 + c];
+          for (int c = 0; c < 4 && inertia; ++c) K[dof[r]][dof[c]] += H[r * 4 + c];
         }
       }
+    // states/contacts-NNNNN.csv: the same contacts; each force k (overlap - round-off) along the line
+    // of centres from i to j, at a point on it inside the overlap; the state an equilibrium of the
+    // pair forces plus these forces and their moments about the centres.
+    std::snprintf(name, sizeof name, "contacts-%05d.csv", step);
+    const auto written_contacts = read_csv(out / "states" / name);
+    REQUIRE(std::abs(static_cast<int>(written_contacts.size()) - contacts) <= grazing);
+    for (const auto& c : written_contacts) {
+      const int i = std::stoi(c.at("i")), j = std::stoi(c.at("j"));
+      REQUIRE(i < j);
+      REQUIRE_FALSE(joined[i][j]);
+      const double px = num(c, "x"), py = num(c, "y"), fx = num(c, "fx"), fy = num(c, "fy");
+      const double dx = x[j] - x[i], dy = y[j] - y[i], d = std::hypot(dx, dy);
+      const double along = ((px - x[i]) * dx + (py - y[i]) * dy) / d, across = ((px - x[i]) * dy - (py - y[i]) * dx) / d;
+      REQUIRE(std::abs(across) <= 1e-12 * (R[i] + R[j]));
+      REQUIRE(along >= d - R[j] - 1e-12 * (R[i] + R[j]));  // inside the overlap: past j's surface,
+      REQUIRE(along <= R[i] + 1e-12 * (R[i] + R[j]));      // short of i's
+      if (const auto it = found.find({i, j}); it != found.end()) {
+        const double size = std::hypot(it->second[0], it->second[1]);
+        REQUIRE(std::hypot(fx + it->second[0], fy + it->second[1]) <= 1e-8 * size + 1e-13 * k * (R[i] + R[j]));
+      } else {
+        REQUIRE(grazing > 0);  // one the check counts just below round-off of touching
+      }
+      // The force on j is (fx, fy) at (px, py): minus that in the gradient, and its moment about j.
+      written[3 * j] -= fx, written[3 * j + 1] -= fy, written[3 * i] += fx, written[3 * i + 1] += fy;
+      written[3 * j + 2] -= (px - x[j]) * fy - (py - y[j]) * fx;
+      written[3 * i + 2] += (px - x[i]) * fy - (py - y[i]) * fx;
+    }
     // Once a band cuts a membrane through, its pieces move rigidly: energies of ~1e-28 are the
     // round-off of the written positions, for which 17 digits are no more than that.
     const double energy_floor = unpinned ? 1e-300 : 1e-20;
@@ -186,6 +218,10 @@ void recheck(const fs::path& out, double k, int inertia_every, bool unpinned = f
       if (!prescribed[d] && std::abs(force[d] - lambda * load[d]) > std::abs(force[worst] - lambda * load[worst])) worst = d;
     INFO("largest residual: grain " << worst / 3 << " component " << worst % 3 << ": " << force[worst] - lambda * load[worst]);
     REQUIRE(std::sqrt(rr) <= (unpinned ? 1e-11 : 1e-9) * ref);
+    double rw = 0;
+    for (int d = 0; d < 3 * n; ++d)
+      if (!prescribed[d]) rw += (written[d] - lambda * load[d]) * (written[d] - lambda * load[d]);
+    REQUIRE(std::sqrt(rw) <= (unpinned ? 1e-11 : 1e-9) * ref);
     // Both sides are round-off below ~1e-13: compare them at that resolution.
     if (unpinned) REQUIRE(num(row, "residual") == Approx(std::sqrt(rr) / ref).epsilon(1e-3).margin(1e-13));
     REQUIRE(closest >= 0.8);
@@ -198,7 +234,7 @@ void recheck(const fs::path& out, double k, int inertia_every, bool unpinned = f
     REQUIRE(num(row, "slide") == Approx(eg).epsilon(1e-10).margin(energy_floor));
     REQUIRE(num(row, "energy") == Approx(es + eb + eg + ec).epsilon(1e-10).margin(energy_floor));
     REQUIRE(num(row, "reaction") == Approx(reaction).epsilon(1e-9).margin((unpinned ? 1e-12 : 1e-9) * ref));
-    if (row_index % inertia_every != 0 && row_index + 1 != path.size()) continue;
+    if (!inertia) continue;
     // Inertia of K_ff by a dense eigen-solve, over the components free in the scene and not pinned as
     // zero modes in this state (states/pinned-NNNNN.csv; the residual above covers them too).
     std::vector<char> pinned(3 * n, 0);

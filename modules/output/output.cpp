@@ -1,6 +1,7 @@
 module;
 #include <algorithm>
 #include <charconv>
+#include <cmath>
 #include <cstdio>
 #include <filesystem>
 #include <fstream>
@@ -14,6 +15,7 @@ module;
 module lagrain.output;
 import lagrain.io;
 import lagrain.linalg;
+import lagrain.energies;
 
 namespace fs = std::filesystem;
 
@@ -50,12 +52,14 @@ RunWriter::RunWriter(const fs::path& dir, const assembly::Model& model, const st
   // States and frames of an earlier run in the same folder would be mistaken for this one's.
   for (const char* sub : {"states", "frames"})
     for (const auto& e : fs::directory_iterator(dir / sub, ec))
-      if (const auto name = e.path().filename().string(); name.rfind("step-", 0) == 0 || name.rfind("pinned-", 0) == 0)
+      if (const auto name = e.path().filename().string(); name.rfind("step-", 0) == 0 || name.rfind("pinned-", 0) == 0 ||
+                                                                          name.rfind("contacts-", 0) == 0)
         fs::remove(e.path(), ec);
   for (const auto& e : fs::directory_iterator(dir / "vtk", ec))  // VTK files of an earlier run, if any
     if (e.path().extension() == ".vtp" || e.path().extension() == ".pvd") fs::remove(e.path(), ec);
   // Nor may a later --resume go on from the earlier run's checkpoint.
   fs::remove(dir / "checkpoint.bin", ec);
+  intact_ = model.intact;
   background_.submit([this, scene_text] { write_model(scene_text); });
   path_csv_ = "step,lambda,energy,stretch,bend,slide,reaction,iterations,residual,negative_eigenvalues,event,"
               "load_displacement,contacts,contact\n";
@@ -114,6 +118,29 @@ void RunWriter::add(const continuation::Step& s) {
     }
     io::write_atomic(dir_ / "states" / (step_name(step) + ".csv"), st);
   });
+  // Every active contact of this state (the contacts of path.csv): where it acts and the force that
+  // i exerts on j, k (overlap - round-off) along the line of centres from i to j.
+  for (int p : s.broken) intact_[p] = 0;
+  if (model_.contact)
+    background_.submit([this, step = s.step, u = s.u, intact = intact_] {
+      std::string c = "i,j,x,y,fx,fy\n";
+      for (const auto& t : assembly::active_contacts(model_, u, intact)) {
+        const auto& gi = model_.grains[t.i];
+        const auto& gj = model_.grains[t.j];
+        const double xi = gi.x + u[3 * t.i], yi = gi.y + u[3 * t.i + 1];
+        const double dx = (gj.x - gi.x) + (u[3 * t.j] - u[3 * t.i]), dy = (gj.y - gi.y) + (u[3 * t.j + 1] - u[3 * t.i + 1]);
+        const double d = std::hypot(dx, dy), nx = dx / d, ny = dy / d;
+        const double at = gi.radius - 0.5 * t.overlap;  // the middle of the overlap
+        const double f = model_.contact_stiffness * (t.overlap - energies::contact_round_off * (gi.radius + gj.radius));
+        fmt::format_to(std::back_inserter(c), "{},{}", t.i, t.j);
+        for (const double v : {xi + at * nx, yi + at * ny, f * nx, f * ny}) {
+          c += ',';
+          append_number(c, v);
+        }
+        c += '\n';
+      }
+      io::write_atomic(dir_ / "states" / fmt::format("contacts-{:05d}.csv", step), c);
+    });
   // The zero modes pinned in this state (docs/model.md, "Zero modes"), when there are any.
   if (!s.pinned.empty())
     background_.submit([this, step = s.step, pinned = s.pinned, causes = s.pin_causes] {
@@ -165,6 +192,11 @@ RunWriter::RunWriter(const fs::path& dir, const assembly::Model& model, int from
   io::remove_temporaries(dir);  // a kill between a write and its rename leaves FILE.tmp
   path_csv_ = rows_before(io::read_all(dir / "path.csv"), from, 0);
   broken_csv_ = rows_before(io::read_all(dir / "model" / "broken.csv"), from, 1);
+  intact_ = model.intact;  // less the pairs failed before `from`
+  std::istringstream rows(broken_csv_);
+  std::string row;
+  std::getline(rows, row);
+  while (std::getline(rows, row)) intact_.at(std::stoul(row.substr(0, row.find(',')))) = 0;
   io::write_atomic(dir / "path.csv", path_csv_);
   io::write_atomic(dir / "model" / "broken.csv", broken_csv_);
 }

@@ -38,7 +38,8 @@ class RunWriter {
   // Takes up an earlier run in dir at step `from`: its path.csv and broken.csv rows before that
   // step are kept, later ones dropped (the resumed path writes them again).
   RunWriter(const std::filesystem::path& dir, const assembly::Model& model, int from);
-  // Writes states/step-NNNNN.csv and rewrites path.csv with the new row.
+  // Writes states/step-NNNNN.csv (and, with contact, states/contacts-NNNNN.csv) and rewrites
+  // path.csv with the new row.
   void add(const continuation::Step& step);
   // Writes summary.txt (the full summary).
   void finish(const continuation::Summary& summary);
@@ -53,6 +54,7 @@ class RunWriter {
   void write_model(const std::string& scene_text) const;  // model/*.csv and scene.toml
   const assembly::Model& model_;
   std::string path_csv_, broken_csv_;
+  std::vector<char> intact_;  // per pair: not failed by the last state added (contacts-NNNNN.csv)
   io::Background background_;  // last: its jobs (which use the members above) end first
 };
 
