@@ -370,6 +370,50 @@ TEST_CASE("TheJumpTestFindsTheClosestApproachOfEveryPairThatCanTouch") {
   }
 }
 
+TEST_CASE("TheFirstContactChangeOfAStraightMoveIsWhereTheActiveSetFirstDiffers") {
+  // The damped descent cuts a refused step there (docs/model.md, Kinks of contact). Checked against the
+  // active set itself: the same as at the start just before the fraction found, another just after, and
+  // the same at 400 fractions before it.
+  auto m = assembly::build_model(testing::shear_block(12, 8, 1.0));
+  std::mt19937 rng(5);
+  std::uniform_real_distribution<double> unit(-1.0, 1.0);
+  const auto pairs_at = [&](const std::vector<double>& u0, const std::vector<double>& u1, double t) {
+    std::vector<double> u(u0.size());
+    for (std::size_t d = 0; d < u.size(); ++d) u[d] = u0[d] + t * (u1[d] - u0[d]);
+    std::vector<std::array<int, 2>> set;
+    for (const auto& c : assembly::active_contacts(m, u)) set.push_back({c.i, c.j});
+    return set;
+  };
+  int inside = 0;
+  for (int trial = 0; trial < 40; ++trial) {
+    m.intact.assign(m.pairs.size(), 0);
+    for (auto& f : m.intact) f = unit(rng) > 0 ? 1 : 0;
+    std::vector<double> u0(m.dofs(), 0.0), u1 = u0;
+    const double spread = trial < 20 ? 0.02 : 0.1;  // small moves: few changes; larger: many
+    for (std::size_t k = 0; k < m.grains.size(); ++k)
+      for (int c = 0; c < 2; ++c) u0[3 * k + c] = 0.05 * unit(rng), u1[3 * k + c] = u0[3 * k + c] + spread * unit(rng);
+    const double t = assembly::first_contact_change(m, u0, u1);
+    INFO("trial " << trial << ": first change at " << t);
+    REQUIRE(t > 0);
+    REQUIRE(t <= 1);
+    const auto start = pairs_at(u0, u1, 0);
+    for (int q = 0; q < 400; ++q) REQUIRE(pairs_at(u0, u1, t * q / 400.0 * (1 - 1e-9)) == start);
+    if (t < 1) {
+      ++inside;
+      REQUIRE(pairs_at(u0, u1, t * (1 - 1e-9)) == start);
+      REQUIRE(pairs_at(u0, u1, t * (1 + 1e-9)) != start);
+    } else {
+      REQUIRE(pairs_at(u0, u1, 1) == start);
+    }
+  }
+  REQUIRE(inside >= 20);  // most moves change the set on the way
+  // Without contact nothing changes.
+  m.contact = false;
+  std::vector<double> u0(m.dofs(), 0.0), u1(m.dofs(), 0.5);
+  u1[0] = 3;
+  REQUIRE(assembly::first_contact_change(m, u0, u1) == 1.0);
+}
+
 TEST_CASE("ContactOffLetsGrainsPassAndAJumpPastIsCutBack") {
   const auto m0 = [] {
     auto sc = testing::lattice(3, 1);

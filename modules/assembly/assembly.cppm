@@ -101,6 +101,9 @@ std::vector<Contact> active_contacts(const Model& model, const std::vector<doubl
 // The smallest |d| / (r_i + r_j) over grains no intact pair joins along the straight motion from
 // u0 to u1 (infinity when none come near): a grain that jumps past another shows here.
 double closest_approach(const Model& model, const std::vector<double>& u0, const std::vector<double>& u1);
+// The fraction t in (0, 1] of the straight motion from u0 to u1 at which the first two grains no
+// intact pair joins start or stop being in contact (the active set's first kink); 1 when none do.
+double first_contact_change(const Model& model, const std::vector<double>& u0, const std::vector<double>& u1);
 
 // Why a component is pinned (docs/model.md, "Zero modes").
 enum class PinCause : char {

@@ -73,6 +73,32 @@ std::vector<Contact> active_contacts(const Model& m, const std::vector<double>& 
   return out;
 }
 
+double first_contact_change(const Model& m, const std::vector<double>& u0, const std::vector<double>& u1) {
+  if (!m.contact) return 1;
+  // Pairs that touch anywhere on the move are within r_i + r_j + D of each other at its midpoint.
+  double D = 0;
+  std::vector<double> mid(u0.size());
+  for (std::size_t k = 0; 3 * k + 1 < u0.size(); ++k) {
+    D = std::max(D, std::hypot(u1[3 * k] - u0[3 * k], u1[3 * k + 1] - u0[3 * k + 1]));
+    mid[3 * k] = 0.5 * (u0[3 * k] + u1[3 * k]), mid[3 * k + 1] = 0.5 * (u0[3 * k + 1] + u1[3 * k + 1]);
+  }
+  std::vector<std::array<int, 3>> near;
+  if (!near_pairs(m, mid, 0.5 * D, 0, near, m.intact)) return 1;
+  double first = 1;
+  for (const auto& c : near) {
+    const auto d0 = difference(m, c[0], c[1], u0), d1 = difference(m, c[0], c[1], u1);
+    // Active while |d| < s (energies::contact): the roots of |d0 + t w|^2 = s^2 in (0, 1).
+    const double s = (m.grains[c[0]].radius + m.grains[c[1]].radius) * (1 - energies::contact_round_off);
+    const double wx = d1[0] - d0[0], wy = d1[1] - d0[1];
+    const double A = wx * wx + wy * wy, B = d0[0] * wx + d0[1] * wy, C = d0[0] * d0[0] + d0[1] * d0[1] - s * s;
+    const double disc = B * B - A * C;
+    if (!(A > 0) || !(disc >= 0)) continue;
+    for (const double t : {(-B - std::sqrt(disc)) / A, (-B + std::sqrt(disc)) / A})
+      if (t > 0 && t < first) first = t;
+  }
+  return first;
+}
+
 double closest_approach(const Model& m, const std::vector<double>& u0, const std::vector<double>& u1) {
   // Each centre stays within D/2 of its midpoint position, so pairs that come within r_i + r_j
   // are within r_i + r_j + D there. D is the largest motion of any grain, so a sheared membrane

@@ -4,6 +4,7 @@
 module;
 #include <algorithm>
 #include <cmath>
+#include <cstdint>
 #include <string>
 #include <utility>
 #include <vector>
@@ -127,6 +128,7 @@ double Tracer::potential(const Point& x) const { return ev_.energy() - x.lambda 
 bool Tracer::descend(Point& x, int& iterations, std::vector<double>& history) {
   if (!evaluate(x) || m_.free() == 0) return false;
   double pi = potential(x), rel = ev_.relative_residual();
+  std::uint64_t signature = asm_->contact_signature();
   double mu = 1e-2 * scaled_diagonal(asm_->matrix(), weight_) / asm_->matrix().n;
   for (int it = 0; it < descent_iterations; ++it) {
     history.push_back(rel);
@@ -147,11 +149,27 @@ bool Tracer::descend(Point& x, int& iterations, std::vector<double>& history) {
     // Near the minimum Pi changes below its own round-off: a smaller residual decides there.
     if (finite && (pi_y < pi || (rel_y < rel && pi_y <= pi + 1e-12 * std::abs(pi)))) {
       x = std::move(y), pi = pi_y, rel = rel_y, mu *= 0.25;
+      signature = asm_->contact_signature();
       ++iterations;
-    } else {
-      mu *= 4;
-      evaluate(x);
+      continue;
     }
+    // A step refused across a kink of contact: the smooth piece's model holds up to the first contact
+    // that opens or closes on the way, so the step cut just past it lowers Pi, and the next one sees
+    // the new set (else a grazing contact makes the damping grow without end).
+    if (finite && m_.contact && asm_->contact_signature() != signature) {
+      const double t = assembly::first_contact_change(m_, x.u, y.u);
+      Point z = x;
+      const double cut = std::min(1.0, t * (1 + 1e-9));
+      for (int f = 0; f < m_.free(); ++f) z.u[m_.free_dofs[f]] += cut * du_[f];
+      if (t < 1 && evaluate(z) && potential(z) < pi) {
+        pi = potential(z), rel = ev_.relative_residual(), x = std::move(z);
+        signature = asm_->contact_signature();
+        ++iterations;
+        continue;
+      }
+    }
+    mu *= 4;
+    evaluate(x);
   }
   return false;
 }
@@ -182,9 +200,11 @@ double Tracer::negative_mode(const Point& x, std::vector<double>& mode) {
 // An unstable state where Riks stalls (its branch ends in a corner of contact, with no smooth way
 // on) snaps, as it would under displacement control: a kick along its unstable mode (the nearest
 // eigenvalue's, else the path's tangent), the sign that lowers the potential, then descent at fixed
-// lambda to an equilibrium below it. Leaves out evaluated there.
-bool Tracer::snap(const Solved& s0, const Tangent& t0, Solved& out) {
+// lambda to an equilibrium below it. Leaves out evaluated there. `held`: no kick along a negative
+// mode lowered the potential (contacts at its kinks hold the state).
+bool Tracer::snap(const Solved& s0, const Tangent& t0, Solved& out, bool& held) {
   Point x = s0.x;
+  held = false;
   if (!evaluate(x) || m_.free() == 0 || factorize(Refactor::descent) == linalg::FactorStatus::singular) return false;
   const double pi0 = potential(x);
   std::vector<double> mode;
@@ -213,6 +233,7 @@ bool Tracer::snap(const Solved& s0, const Tangent& t0, Solved& out) {
     keep(out);
     return true;
   }
+  held = ev < 0;  // a negative eigenvalue that no kick along its mode can use: grazing contacts hold it
   return false;
 }
 

@@ -169,8 +169,6 @@ bool Tracer::descent_step(Solved& s0, Loop& loop, std::optional<Summary>& end) {
     int its = 0;
     std::vector<double> hist;
     if (!descend(y, its, hist)) return false;
-    // As for any step: a grain that would have passed through another is a step too long.
-    if (assembly::closest_approach(m_, s0.x.u, y.u) < assembly::closest_allowed) return false;
     out = Solved{};
     out.x = std::move(y);
     out.iterations = its;
@@ -180,13 +178,16 @@ bool Tracer::descent_step(Solved& s0, Loop& loop, std::optional<Summary>& end) {
     return true;
   };
   Solved s1;
-  bool failing = false;
-  if (s0.negative > 0) {  // unstable: it snaps, and the thresholds it passes fail where it lands
-    if (!snap(s0, loop.t0, s1)) return false;
+  bool failing = false, held = false;
+  const bool snapped = s0.negative > 0 && snap(s0, loop.t0, s1, held);
+  if (s0.negative > 0 && !snapped && !held) return false;
+  if (snapped) {  // unstable: it snaps, and the thresholds it passes fail where it lands
     failing = !m_.limits.empty() && overload(s1.x.u).ratio >= 1;
     ++summary_.snaps;
   } else {
-    if (!(dl > 0) || sign(loop.t0.lambda) * sign(room) < 0) return false;
+    // Stable, or unstable in its contact set but held by grazing contacts (no kick along its mode
+    // lowers the potential: a minimum of the potential with its kinks): on at the next lambda.
+    if (!(dl > 0) || (!held && sign(loop.t0.lambda) * sign(room) < 0)) return false;
     for (int h = 0; !at(dl, s1); ++h) {
       if (h == descent_halvings) return false;
       dl *= 0.5;
@@ -194,7 +195,7 @@ bool Tracer::descent_step(Solved& s0, Loop& loop, std::optional<Summary>& end) {
     failing = !m_.limits.empty() && overload(s1.x.u).ratio >= 1;
     ++summary_.descents;
   }
-  if (failing && s0.negative == 0) {  // the first threshold on the way, to locate_tolerance in lambda
+  if (failing && !snapped) {  // the first threshold on the way, to locate_tolerance in lambda
     double lo = 0, hi = dl;
     Solved below = s0;
     while (hi - lo > locate_tolerance * lambda_scale(s0.x.lambda + hi)) {

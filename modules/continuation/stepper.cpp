@@ -11,6 +11,7 @@ module lagrain.continuation;
 import :tracer;
 import lagrain.linalg;
 import lagrain.assembly;
+import lagrain.energies;
 
 namespace lagrain::continuation {
 
@@ -26,11 +27,18 @@ bool Tracer::correct(Point& x, const Tangent* plane, int& iterations, std::vecto
   for (;;) {
     if (!evaluate(x)) return false;
     const double rel = ev_.relative_residual();
-    kinked_ |= m_.contact && its > 0 && asm_->contact_signature() != contacts;
+    const bool switched = m_.contact && its > 0 && asm_->contact_signature() != contacts;
+    kinked_ |= switched;
+    // Contacts that open or close within the contact law's round-off band move the residual by up to
+    // their force there, k e (r_i + r_j) each: a rise below that is the law's round-off, not divergence.
+    const double band = switched ? m_.contact_stiffness * energies::contact_round_off * 2 * m_.length_scale *
+                                       std::sqrt(std::max(ev_.contacts, 1)) / ev_.reference_norm
+                                 : 0.0;
+    const bool rose = rel > previous + band;
     // Contact (issue 11): an update that switched contacts on or off (or one on and another off, or
     // pinned another component) and raised the residual is halved (Newton cycles across the kink of a
     // grazing contact otherwise).
-    if (m_.contact && its > 0 && rel > previous && asm_->contact_signature() != contacts && halvings < 20) {
+    if (switched && rose && halvings < 20) {
       for (int f = 0; f < m_.free(); ++f) x.u[m_.free_dofs[f]] = 0.5 * (before.u[m_.free_dofs[f]] + x.u[m_.free_dofs[f]]);
       x.lambda = 0.5 * (before.lambda + x.lambda);
       ++halvings;
@@ -42,7 +50,7 @@ bool Tracer::correct(Point& x, const Tangent* plane, int& iterations, std::vecto
       return true;
     }
     if (its >= o_.max_iterations) return false;
-    if (rel > previous && ++growth >= diverging_growths) return false;  // diverging: cut the step back
+    if (rose && ++growth >= diverging_growths) return false;  // diverging: cut the step back
     previous = rel;
     if (m_.contact) contacts = asm_->contact_signature(), before = x;
     double dl = 0;

@@ -238,7 +238,7 @@ class Tracer {
   Solved locate_failure(const Solved& s0, const Tangent& t0, double ds, Solved s1);
   bool settle(Solved& cur, Tangent& t0, std::string& why);
   bool descend(Point& x, int& iterations, std::vector<double>& history);
-  bool snap(const Solved& s0, const Tangent& t0, Solved& out);
+  bool snap(const Solved& s0, const Tangent& t0, Solved& out, bool& held);
   double negative_mode(const Point& x, std::vector<double>& mode);
   double potential(const Point& x) const;
 
