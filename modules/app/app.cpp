@@ -154,14 +154,10 @@ int run_here(const std::string& scene_file, const std::string& out_dir, const Ru
                                               : output::RunWriter(out_dir, model, io::read_all(sc.file));
     std::vector<Snapshot> snapshots;
     if (options.resume) snapshots = written_steps(out_dir, model, frames);
-    std::vector<std::uint8_t> broken(model.pairs.size(), 0);  // for good, as in model/broken.csv
-    for (const auto& s : snapshots)
-      for (int p : s.broken) broken[p] = 1;
     if (vtk) fs::create_directories(fs::path(out_dir) / "vtk");
     auto observer = [&](const continuation::Step& s) {
       writer.add(s);
-      for (int p : s.broken) broken[p] = 1;
-      if (vtk) output::write_vtk_step(out_dir, model, s.step, s.lambda, s.u, broken);
+      if (vtk) output::write_vtk_step(out_dir, model, s.step, s.lambda, s.u, writer.broken());
       snapshots.push_back({s.step, s.lambda, s.reaction, s.load_displacement, s.stretch, s.bend, s.slide,
                            s.negative_eigenvalues, s.event, s.broken, frames ? s.u : std::vector<double>{}, s.contact});
       if (tty)

@@ -83,6 +83,7 @@ struct Evaluation {
 struct Contact {
   int i = 0, j = 0;
   double overlap = 0, energy = 0;
+  double fx = 0, fy = 0;  // the force i exerts on j: minus the law's gradient on g_j
 };
 
 // Contact candidates are the grain pairs no intact pair joins with |d| <= (r_i + r_j)(1 + candidate_reach);

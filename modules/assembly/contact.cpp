@@ -67,8 +67,9 @@ std::vector<Contact> active_contacts(const Model& m, const std::vector<double>& 
   for (const auto& c : near) {
     const int i = c[0], j = c[1];
     const auto d = difference(m, i, j, u);
-    const auto e = energies::contact(m.grains[i].radius, m.grains[j].radius, m.contact_stiffness, d[0], d[1], nullptr, nullptr);
-    if (e.active()) out.push_back({i, j, e.overlap, e.energy});
+    energies::Vec4 g;
+    const auto e = energies::contact(m.grains[i].radius, m.grains[j].radius, m.contact_stiffness, d[0], d[1], &g, nullptr);
+    if (e.active()) out.push_back({i, j, e.overlap, e.energy, -g[2], -g[3]});
   }
   return out;
 }

@@ -15,7 +15,6 @@ module;
 module lagrain.output;
 import lagrain.io;
 import lagrain.linalg;
-import lagrain.energies;
 
 namespace fs = std::filesystem;
 
@@ -59,7 +58,7 @@ RunWriter::RunWriter(const fs::path& dir, const assembly::Model& model, const st
     if (e.path().extension() == ".vtp" || e.path().extension() == ".pvd") fs::remove(e.path(), ec);
   // Nor may a later --resume go on from the earlier run's checkpoint.
   fs::remove(dir / "checkpoint.bin", ec);
-  intact_ = model.intact;
+  broken_.assign(model.pairs.size(), 0);
   background_.submit([this, scene_text] { write_model(scene_text); });
   path_csv_ = "step,lambda,energy,stretch,bend,slide,reaction,iterations,residual,negative_eigenvalues,event,"
               "load_displacement,contacts,contact\n";
@@ -120,20 +119,19 @@ void RunWriter::add(const continuation::Step& s) {
   });
   // Every active contact of this state (the contacts of path.csv): where it acts and the force that
   // i exerts on j, k (overlap - round-off) along the line of centres from i to j.
-  for (int p : s.broken) intact_[p] = 0;
+  for (int p : s.broken) broken_[p] = 1;
   if (model_.contact)
-    background_.submit([this, step = s.step, u = s.u, intact = intact_] {
+    background_.submit([this, step = s.step, u = s.u, broken = broken_] {
+      std::vector<char> intact(broken.size());
+      for (std::size_t p = 0; p < broken.size(); ++p) intact[p] = !broken[p];
       std::string c = "i,j,x,y,fx,fy\n";
       for (const auto& t : assembly::active_contacts(model_, u, intact)) {
-        const auto& gi = model_.grains[t.i];
-        const auto& gj = model_.grains[t.j];
-        const double xi = gi.x + u[3 * t.i], yi = gi.y + u[3 * t.i + 1];
-        const double dx = (gj.x - gi.x) + (u[3 * t.j] - u[3 * t.i]), dy = (gj.y - gi.y) + (u[3 * t.j + 1] - u[3 * t.i + 1]);
-        const double d = std::hypot(dx, dy), nx = dx / d, ny = dy / d;
-        const double at = gi.radius - 0.5 * t.overlap;  // the middle of the overlap
-        const double f = model_.contact_stiffness * (t.overlap - energies::contact_round_off * (gi.radius + gj.radius));
+        // The force of a contact lies along the line of centres from i to j: its direction is that line's.
+        const double f = std::hypot(t.fx, t.fy), nx = t.fx / f, ny = t.fy / f;
+        const double at = model_.grains[t.i].radius - 0.5 * t.overlap;  // the middle of the overlap
+        const double xi = model_.grains[t.i].x + u[3 * t.i], yi = model_.grains[t.i].y + u[3 * t.i + 1];
         fmt::format_to(std::back_inserter(c), "{},{}", t.i, t.j);
-        for (const double v : {xi + at * nx, yi + at * ny, f * nx, f * ny}) {
+        for (const double v : {xi + at * nx, yi + at * ny, t.fx, t.fy}) {
           c += ',';
           append_number(c, v);
         }
@@ -192,11 +190,11 @@ RunWriter::RunWriter(const fs::path& dir, const assembly::Model& model, int from
   io::remove_temporaries(dir);  // a kill between a write and its rename leaves FILE.tmp
   path_csv_ = rows_before(io::read_all(dir / "path.csv"), from, 0);
   broken_csv_ = rows_before(io::read_all(dir / "model" / "broken.csv"), from, 1);
-  intact_ = model.intact;  // less the pairs failed before `from`
+  broken_.assign(model.pairs.size(), 0);  // the pairs failed before `from`
   std::istringstream rows(broken_csv_);
   std::string row;
   std::getline(rows, row);
-  while (std::getline(rows, row)) intact_.at(std::stoul(row.substr(0, row.find(',')))) = 0;
+  while (std::getline(rows, row)) broken_.at(std::stoul(row.substr(0, row.find(',')))) = 1;
   io::write_atomic(dir / "path.csv", path_csv_);
   io::write_atomic(dir / "model" / "broken.csv", broken_csv_);
 }

@@ -48,13 +48,15 @@ class RunWriter {
   // Writes checkpoint.bin (framed: see read_checkpoint), from which `run --resume` goes on.
   void checkpoint(const continuation::Checkpoint& c);
   const std::filesystem::path& dir() const { return dir_; }
+  // Per pair: 1 once it has failed, as model/broken.csv says up to the last state added.
+  const std::vector<std::uint8_t>& broken() const { return broken_; }
 
  private:
   std::filesystem::path dir_;
   void write_model(const std::string& scene_text) const;  // model/*.csv and scene.toml
   const assembly::Model& model_;
   std::string path_csv_, broken_csv_;
-  std::vector<char> intact_;  // per pair: not failed by the last state added (contacts-NNNNN.csv)
+  std::vector<std::uint8_t> broken_;  // per pair: 1 once failed, as of the last state added
   io::Background background_;  // last: its jobs (which use the members above) end first
 };
 
