@@ -49,6 +49,8 @@ contacts_of = {int(r["step"]): (int(r["contacts"]), float(r["contact"])) for r i
 with open(os.path.join(run, "scene.toml"), "rb") as f:
     scene = tomllib.load(f)
 stiffness = scene.get("contact", {}).get("stiffness", scene.get("interactions", {}).get("a", 1.0))
+mu = scene.get("contact", {}).get("friction", 0.0)  # friction: cells carry normal and tangential force, slipping
+tangential_stiffness = scene.get("contact", {}).get("tangential_stiffness", stiffness)
 contact_cells = 0
 ROUND_OFF = 1e-12  # an overlap up to this times r_i + r_j is touching, not contact (docs/model.md, Contact)
 
@@ -136,7 +138,10 @@ for step in steps:
         fail(f"{b_file}: {b.GetNumberOfLines()} lines for {len(pairs)} interactions and {count} contacts (path.csv)")
         continue
     flags = array(b.GetCellData(), "broken", b_file)
-    data = {n: array(b.GetCellData(), n, b_file) for n in ("stretch", "bend", "slide", "energy", "contact", "overlap")}
+    names = ("stretch", "bend", "slide", "energy", "contact", "overlap")
+    if mu > 0:
+        names += ("normal_force", "tangential_force", "slipping")
+    data = {n: array(b.GetCellData(), n, b_file) for n in names}
     if any(len(v) != cells for v in data.values()):
         fail(f"{b_file}: cell data has not one value per cell")
         continue
@@ -173,6 +178,13 @@ for step in steps:
             fail(f"{where}: overlap {data['overlap'][c]} is within round-off of touching")
         beyond = data["overlap"][c] - ROUND_OFF * s_  # the law acts on the overlap beyond round-off
         expected = 0.5 * stiffness * beyond * beyond
+        if mu > 0:  # Coulomb's bound, the normal law, the slip flag at the bound; the spring's energy too
+            fn, ft = data["normal_force"][c], data["tangential_force"][c]
+            if abs(fn - stiffness * beyond) > 1e-9 * fn or abs(ft) > mu * fn * (1 + 1e-9):
+                fail(f"{where}: normal force {fn} (law {stiffness * beyond}), tangential {ft} (bound {mu * fn})")
+            if data["slipping"][c] and abs(abs(ft) - mu * fn) > 1e-9 * mu * fn:
+                fail(f"{where}: slips with tangential force {ft}, bound {mu * fn}")
+            expected += 0.5 * ft * ft / tangential_stiffness
         if not abs(data["energy"][c] - expected) <= 1e-9 * expected:
             fail(f"{where}: energy {data['energy'][c]} is not k/2 (overlap - 1e-12 (r_i + r_j))^2 = {expected}")
         seen.add((i, j))

@@ -2,6 +2,7 @@
 // belongs to another model (the packing file edited under the same scene text) is refused with
 // exit 2 and one line naming it and what differs, the run folder left as it was; a sound one
 // resumes. Through the binary as a user meets it, and byte by byte through the reader.
+#include <cmath>
 #include <catch2/catch.hpp>
 #include <algorithm>
 #include <cstdint>
@@ -166,7 +167,7 @@ TEST_CASE("EveryFlippedByteAndEveryTruncationOfACheckpointIsRefused") {
   REQUIRE_THROWS_WITH(output::parse_checkpoint(frame + "x", s.model, "c.bin"), Contains("damaged checkpoint"));
   // A checkpoint of format 1 (the unframed payload behind "LGCKP1") is named as such.
   REQUIRE_THROWS_WITH(output::parse_checkpoint(std::string("LGCKP1\0\0", 8) + output::serialize(s.last), s.model, "c.bin"),
-                      Contains("c.bin: checkpoint format 1, this lagrain reads format 3"));
+                      Contains("c.bin: checkpoint format 1, this lagrain reads format 4"));
 }
 
 TEST_CASE("ACheckpointOfAnotherModelNamesWhatDiffers") {
@@ -179,6 +180,8 @@ TEST_CASE("ACheckpointOfAnotherModelNamesWhatDiffers") {
       {[](assembly::Model& m) { m.ubar.back() += 0.5; }, "constraints"},
       {[](assembly::Model& m) { m.load[0] = 1; }, "loads"},
       {[](assembly::Model& m) { m.limits[3].stretch = 0.5; }, "failure thresholds"},
+      {[](assembly::Model& m) { m.friction = 0.3; }, "contact law or friction"},
+      {[](assembly::Model& m) { m.tangential_stiffness *= 2; }, "contact law or friction"},
       {[](assembly::Model& m) { m.grains.pop_back(); }, "grain count 8 in the checkpoint, 7 in the scene"},
   };
   for (const auto& [edit, says] : edits) {
@@ -215,6 +218,28 @@ TEST_CASE("TheCheckpointPayloadChecksEverySizeBeforeUse") {
   c.prescribed_dofs.back() = s.model.dofs();
   REQUIRE_THROWS_WITH(output::parse_checkpoint(output::frame_checkpoint(c, s.model), s.model, "c.bin"),
                       Contains("out of range"));
+  // Friction's history: only with friction, each contact in range, finite and in order.
+  c = s.last;
+  c.friction.contacts.push_back({0, 1, 0.1, 1, 0, 0, 0, false});
+  REQUIRE_THROWS_WITH(output::parse_checkpoint(output::frame_checkpoint(c, s.model), s.model, "c.bin"),
+                      Contains("friction's history in a model without friction"));
+  assembly::Model frictional = s.model;
+  frictional.friction = 0.5;
+  for (const assembly::Friction bad : {assembly::Friction{1, 1, 0, 1, 0, 0, 0, false},
+                                      assembly::Friction{0, 99, 0, 1, 0, 0, 0, false},
+                                      assembly::Friction{0, 1, NAN, 1, 0, 0, 0, false}}) {
+    c.friction.contacts = {bad};
+    REQUIRE_THROWS_WITH(output::parse_checkpoint(output::frame_checkpoint(c, frictional), frictional, "c.bin"),
+                        Contains("friction contact"));
+  }
+  c.friction.contacts = {{0, 2, 0, 1, 0, 0, 0, false}, {0, 1, 0, 1, 0, 0, 0, false}};
+  REQUIRE_THROWS_WITH(output::parse_checkpoint(output::frame_checkpoint(c, frictional), frictional, "c.bin"),
+                      Contains("not in order"));
+  c.friction.contacts = {{0, 1, 0.25, 1, 0, 0, 0, true}, {0, 2, 0, 1, 0, 0, 0, false}};
+  const auto back = output::parse_checkpoint(output::frame_checkpoint(c, frictional), frictional, "c.bin");
+  REQUIRE(back.friction.contacts.size() == 2);
+  CHECK(back.friction.contacts[0].ft == 0.25);
+  CHECK(back.friction.contacts[0].slipping);
 }
 
 TEST_CASE("TheCheckpointFuzzerSeedsAreSoundCheckpointsOfItsScene") {

@@ -239,7 +239,7 @@ TEST_CASE("SolveStoppedEarlyKeepsTheConvergedSteps") {
   std::string line;
   std::getline(path, line);
   CHECK(line ==
-        "step,lambda,energy,stretch,bend,slide,reaction,iterations,residual,negative_eigenvalues,event,load_displacement,contacts,contact");
+        "step,lambda,energy,stretch,bend,slide,reaction,iterations,residual,negative_eigenvalues,event,load_displacement,contacts,contact,dissipated");
   int rows = 0;
   double previous_lambda = -1;
   while (std::getline(path, line)) {
@@ -247,7 +247,7 @@ TEST_CASE("SolveStoppedEarlyKeepsTheConvergedSteps") {
     std::vector<std::string> fields;
     std::istringstream row(line);
     for (std::string f; std::getline(row, f, ',');) fields.push_back(f);
-    REQUIRE(fields.size() == 14);
+    REQUIRE(fields.size() == 15);
     CHECK(std::stoi(fields[0]) == rows);
     const double lambda = std::stod(fields[1]);
     CHECK(lambda > previous_lambda);

@@ -91,7 +91,7 @@ int require_whole(const fs::path& out, const std::string& states = "states") {
       REQUIRE(io::read_csv(e.path()).header.size() >= 3);
     }
   }
-  REQUIRE(io::read_csv(out / "path.csv").header.size() == 14);  // the reader refuses a row of other length
+  REQUIRE(io::read_csv(out / "path.csv").header.size() == 15);  // the reader refuses a row of other length
   return whole;
 }
 
@@ -114,11 +114,11 @@ void require_same_run(const fs::path& a, const fs::path& b) {
 
 // A scratch folder `name` with scene.toml (the jammed band: long enough to catch mid-path, with
 // failures) and its uninterrupted run in whole/.
-fs::path jammed_band_run(const std::string& name) {
+fs::path jammed_band_run(const std::string& name, const std::string& extra = "") {
   const fs::path dir = testing::scratch(name);
   fs::remove_all(dir);
   fs::create_directories(dir);
-  std::ofstream(dir / "scene.toml") << testing::jammed_band;
+  std::ofstream(dir / "scene.toml") << testing::jammed_band + extra;
   REQUIRE(app::run((dir / "scene.toml").string(), (dir / "whole").string(), {.quiet = true}) == 0);
   return dir;
 }
@@ -141,6 +141,18 @@ TEST_CASE("AKilledRunResumedWritesWhatTheUninterruptedRunWrites") {
     require_same_run(dir / "whole", out);
     require_no_temporaries(out);
   }
+}
+
+TEST_CASE("AKilledFrictionalRunResumedWritesWhatTheUninterruptedRunWrites") {
+  // Friction's history (each contact's tangential force and where it was reached) is path state.
+  const fs::path dir = jammed_band_run("resume-mu", "[contact]\nfriction = 0.5\n"), scene = dir / "scene.toml";
+  const int total = lines(dir / "whole" / "path.csv") - 1;
+  REQUIRE(total > 100);
+  const fs::path out = dir / "killed";
+  REQUIRE(WIFSIGNALED(interrupt_run(scene, out, total / 2, SIGKILL)));
+  require_whole(out);
+  REQUIRE(app::run(scene.string(), out.string(), {.quiet = true, .resume = true}) == 0);
+  require_same_run(dir / "whole", out);
 }
 
 TEST_CASE("CtrlCOrSigtermStopsAfterTheCurrentStepAndTheRunCanBeResumed") {

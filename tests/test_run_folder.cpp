@@ -10,6 +10,7 @@
 #include <filesystem>
 #include <fstream>
 #include <map>
+#include <set>
 #include <sstream>
 #include <string>
 #include <vector>
@@ -62,7 +63,13 @@ fs::path write_scene(const std::string& name, const std::string& text) {
 // equilibrium, energies, reaction, the contact columns, that no such two grains come closer than
 // 0.8 (r_i + r_j), and the inertia by a dense eigen-solve at every `inertia_every`-th state and the last.
 // With `unpinned` (no failure), also the residual column and a tolerance of 1e-11.
-void recheck(const fs::path& out, double k, int inertia_every, bool unpinned = false) {
+// With friction (mu > 0, k_t its tangential stiffness): each written force's normal part is the law's,
+// its tangential part within Coulomb's bound (some at it: the `slipping` column), the path's contact
+// energy holds the tangential springs' too, `dissipated` never falls; the dense inertia is not checked
+// (K_ff's friction terms are the increment's, which the folder does not hold).
+void recheck(const fs::path& out, double k, int inertia_every, bool unpinned = false, double mu = 0, double kt = 0) {
+  int at_bound = 0, frictional = 0;
+  double dissipated = 0;
   // 1. The model, as written.
   const auto grains = read_csv(out / "model" / "grains.csv");
   const auto pairs = read_csv(out / "model" / "pairs.csv");
@@ -122,7 +129,11 @@ void recheck(const fs::path& out, double k, int inertia_every, bool unpinned = f
     // Forces, energies and the free-free Hessian from the pair law, pair by pair, then contacts.
     std::vector<double> force(3 * n, 0.0);
     // The dense Hessian only where the inertia is checked (10^4 unknowns: 0.8 GB a state).
-    const bool inertia = row_index % inertia_every == 0 || row_index + 1 == path.size();
+    const bool inertia = mu == 0 && (row_index % inertia_every == 0 || row_index + 1 == path.size());
+    if (mu > 0) {
+      REQUIRE(num(row, "dissipated") >= dissipated);
+      dissipated = num(row, "dissipated");
+    }
     std::vector<std::vector<double>> K(inertia ? 3 * n : 0, std::vector<double>(inertia ? 3 * n : 0, 0.0));
     std::vector<std::vector<char>> joined(n, std::vector<char>(n, 0));
     double es = 0, eb = 0, eg = 0, ec = 0;
@@ -184,7 +195,15 @@ void recheck(const fs::path& out, double k, int inertia_every, bool unpinned = f
       REQUIRE(std::abs(across) <= 1e-12 * (R[i] + R[j]));
       REQUIRE(along >= d - R[j] - 1e-12 * (R[i] + R[j]));  // inside the overlap: past j's surface,
       REQUIRE(along <= R[i] + 1e-12 * (R[i] + R[j]));      // short of i's
-      if (const auto it = found.find({i, j}); it != found.end()) {
+      if (const auto it = found.find({i, j}); it != found.end() && mu > 0) {
+        const double fn = std::hypot(it->second[0], it->second[1]), ft = (fy * dx - fx * dy) / d;
+        REQUIRE(std::abs((fx * dx + fy * dy) / d - fn) <= 1e-8 * fn + 1e-13 * k * (R[i] + R[j]));
+        REQUIRE(std::abs(ft) <= mu * fn * (1 + 1e-6) + 1e-13 * k * (R[i] + R[j]));
+        const bool slipping = c.at("slipping") == "1";
+        if (slipping) REQUIRE(std::abs(ft) == Approx(mu * fn).epsilon(1e-8));
+        at_bound += slipping, ++frictional;
+        ec += 0.5 * ft * ft / kt;
+      } else if (it != found.end()) {
         const double size = std::hypot(it->second[0], it->second[1]);
         REQUIRE(std::hypot(fx + it->second[0], fy + it->second[1]) <= 1e-8 * size + 1e-13 * k * (R[i] + R[j]));
       } else {
@@ -200,9 +219,10 @@ void recheck(const fs::path& out, double k, int inertia_every, bool unpinned = f
     const double energy_floor = unpinned ? 1e-300 : 1e-20;
     double rr = 0, ss = 0, ff = 0, reaction = 0;
     for (int d = 0; d < 3 * n; ++d) {
-      if (prescribed[d]) {
-        ss += force[d] * force[d];
-        reaction += force[d] * ubar[d];
+      if (prescribed[d]) {  // with friction, the reactions of the written (frictional) forces
+        const double sd = mu > 0 ? written[d] : force[d];
+        ss += sd * sd;
+        reaction += sd * ubar[d];
       } else {
         const double r = force[d] - lambda * load[d];
         rr += r * r;
@@ -217,13 +237,13 @@ void recheck(const fs::path& out, double k, int inertia_every, bool unpinned = f
     for (int d = 0; d < 3 * n; ++d)
       if (!prescribed[d] && std::abs(force[d] - lambda * load[d]) > std::abs(force[worst] - lambda * load[worst])) worst = d;
     INFO("largest residual: grain " << worst / 3 << " component " << worst % 3 << ": " << force[worst] - lambda * load[worst]);
-    REQUIRE(std::sqrt(rr) <= (unpinned ? 1e-11 : 1e-9) * ref);
+    if (mu == 0) REQUIRE(std::sqrt(rr) <= (unpinned ? 1e-11 : 1e-9) * ref);
     double rw = 0;
     for (int d = 0; d < 3 * n; ++d)
       if (!prescribed[d]) rw += (written[d] - lambda * load[d]) * (written[d] - lambda * load[d]);
     REQUIRE(std::sqrt(rw) <= (unpinned ? 1e-11 : 1e-9) * ref);
     // Both sides are round-off below ~1e-13: compare them at that resolution.
-    if (unpinned) REQUIRE(num(row, "residual") == Approx(std::sqrt(rr) / ref).epsilon(1e-3).margin(1e-13));
+    if (unpinned && mu == 0) REQUIRE(num(row, "residual") == Approx(std::sqrt(rr) / ref).epsilon(1e-3).margin(1e-13));
     REQUIRE(closest >= 0.8);
     // The program forms centre differences from the reference ones (less round-off): only contacts
     // at the threshold of round-off itself may count differently (none do, as a rule).
@@ -263,6 +283,10 @@ void recheck(const fs::path& out, double k, int inertia_every, bool unpinned = f
     INFO("smallest eigenvalues " << eig[0] << ", " << eig[1] << "; largest " << eig.back());
     REQUIRE(std::stoi(row.at("negative_eigenvalues")) >= below);
     REQUIRE(std::stoi(row.at("negative_eigenvalues")) <= upto);
+  }
+  if (mu > 0) {
+    REQUIRE(at_bound > 0);
+    REQUIRE(at_bound < frictional);
   }
   REQUIRE(fs::exists(out / "summary.txt"));
   REQUIRE(fs::exists(out / "scene.toml"));
@@ -361,6 +385,47 @@ TEST_CASE("AJammedHexagonalBandSnapsToEquilibriaOfIntactPairsAndContacts") {
   REQUIRE(app::run(scene.string(), out.string(), {.frames = false, .quiet = true}) == 0);
   REQUIRE(num(read_csv(out / "path.csv").back(), "lambda") == 1.0);
   recheck(out, 1.0, 25);  // 792 free unknowns: the dense inertia at every 25th state and the last
+}
+
+TEST_CASE("AFrictionalJammedBandStaysAnEquilibriumOfIntactPairsAndItsWrittenCoulombForces") {
+  // The jammed band with friction = 0.5: every state an equilibrium of the intact pairs plus the forces
+  // and moments of contacts-NNNNN.csv, each within Coulomb's bound and some at it; a larger residual
+  // reaction than without friction.
+  const auto scene = write_scene("hex-jam-mu", testing::jammed_band + "[contact]\nfriction = 0.5\n");
+  const auto plain = write_scene("hex-jam-mu0", testing::jammed_band);
+  const fs::path out = scene.parent_path() / "hex-jam-mu-out", out0 = scene.parent_path() / "hex-jam-mu0-out";
+  fs::remove_all(out), fs::remove_all(out0);
+  REQUIRE(app::run(scene.string(), out.string(), {.frames = false, .quiet = true}) == 0);
+  REQUIRE(app::run(plain.string(), out0.string(), {.frames = false, .quiet = true}) == 0);
+  const auto path = read_csv(out / "path.csv"), path0 = read_csv(out0 / "path.csv");
+  REQUIRE(num(path.back(), "lambda") == 1.0);
+  CHECK(num(path.back(), "reaction") > 2 * num(path0.back(), "reaction"));
+  CHECK(num(path.back(), "dissipated") > 0);
+  CHECK(num(path0.back(), "dissipated") == 0);
+  // The books on stretches without failures: the work of the prescribed motion (the reaction's
+  // trapezoid over lambda) is the stored energy's change plus the dissipated work's, to 1%.
+  const auto broken = read_csv(out / "model" / "broken.csv");
+  std::set<int> failing;
+  for (const auto& b : broken) failing.insert(std::stoi(b.at("step")));
+  int stretches = 0;
+  for (std::size_t r = 1, from = 0; r < path.size(); ++r) {
+    const bool cut = failing.count(std::stoi(path[r].at("step"))) > 0 || r + 1 == path.size();
+    if (!cut) continue;
+    const std::size_t to = failing.count(std::stoi(path[r].at("step"))) ? r - 1 : r;
+    if (to >= from + 10) {
+      double work = 0;
+      for (std::size_t q = from + 1; q <= to; ++q)
+        work += 0.5 * (num(path[q], "reaction") + num(path[q - 1], "reaction")) * (num(path[q], "lambda") - num(path[q - 1], "lambda"));
+      const double books = num(path[to], "energy") - num(path[from], "energy") + num(path[to], "dissipated") -
+                           num(path[from], "dissipated");
+      INFO("steps " << from << " to " << to);
+      CHECK(books == Approx(work).epsilon(0.01));
+      ++stretches;
+    }
+    from = r;
+  }
+  CHECK(stretches >= 2);
+  recheck(out, 1.0, 1, false, 0.5, 1.0);
 }
 
 TEST_CASE("TheGalleryShearBandStaysAnEquilibriumOfIntactPairsAndContacts") {

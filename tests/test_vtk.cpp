@@ -2,6 +2,7 @@
 // positions and radii equal the run's CSV files, one line per interaction, broken flags those of
 // model/broken.csv, one line per contact of path.csv's `contacts` (overlaps recomputed from the
 // states), both collections list every step of path.csv.
+#include <algorithm>
 #include <catch2/catch.hpp>
 
 #include <sys/wait.h>
@@ -78,8 +79,8 @@ TEST_CASE("VtkFilesOfTheShearBandReadBackThroughVtk", "[vtk]") {
   const fs::path path_csv = run / "path.csv";
   std::ifstream pin(path_csv);
   std::string rows{std::istreambuf_iterator<char>(pin), {}};
-  const std::size_t last = rows.rfind('\n', rows.size() - 2) + 1, comma = rows.rfind(',');
-  const std::size_t before = rows.rfind(',', comma - 1) + 1;  // contacts: the last column but one
+  const std::size_t last = rows.rfind('\n', rows.size() - 2) + 1, comma = rows.rfind(',', rows.rfind(',') - 1);
+  const std::size_t before = rows.rfind(',', comma - 1) + 1;  // contacts: the last column but two
   REQUIRE(before > last);
   rows.replace(before, comma - before, std::to_string(std::stoi(rows.substr(before, comma - before)) + 1));
   std::ofstream(path_csv, std::ios::trunc) << rows;
@@ -87,6 +88,22 @@ TEST_CASE("VtkFilesOfTheShearBandReadBackThroughVtk", "[vtk]") {
   INFO(miscounted);
   CHECK(miscounted.rfind("1: check_vtk: ", 0) == 0);
   CHECK(miscounted.find("contacts (path.csv)") != std::string::npos);
+}
+
+TEST_CASE("VtkContactCellsOfAFrictionalBandCarryForcesWithinCoulombsBoundThroughVtk", "[vtk]") {
+  const lagrain::testing::TempDir dir;
+  const fs::path scene = dir.write("band.toml", lagrain::testing::jammed_band + "[contact]\nfriction = 0.5\n");
+  const fs::path run = dir.path / "run", log = dir.path / "log.txt";
+  REQUIRE(shell("'" LAGRAIN_BINARY "' run '" + scene.string() + "' --out '" + run.string() + "' --vtk --no-frames > '" +
+                log.string() + "' 2>&1") == 0);
+  const std::string result = check_vtk(run, log);
+  INFO(result);
+  CHECK(result.rfind("0: ok: ", 0) == 0);
+  // Against a smaller coefficient, forces that are within 0.5 f_n are past the bound: found.
+  std::ofstream(run / "scene.toml", std::ios::trunc) << lagrain::testing::jammed_band << "[contact]\nfriction = 0.1\n";
+  const std::string tampered = check_vtk(run, log);
+  INFO(tampered);
+  CHECK(tampered.rfind("1: check_vtk: ", 0) == 0);
 }
 
 TEST_CASE("OutputVtkKeyTurnsVtkOnAndIsValidated", "[vtk]") {

@@ -55,6 +55,8 @@ int main(int argc, char** argv) {
                   "by CHOLMOD (rank 0), MUMPS on rank 0 alone and MUMPS on every rank (default sizes 316 1000, 3 repeats; "
                   "under mpirun -n N)");
   bench->add_flag("--jammed", bench_options.jammed, "time the jammed generator and one step of its packing instead");
+  bench->add_flag("--friction", bench_options.friction, "time five Riks steps of a shear without failure with "
+                  "[contact] friction 0 and 0.5 instead (default size 100, 5 rounds), and their ratio");
   bench->add_option("--counts", bench_options.counts, "with --jammed: grains of each packing (default 1000 10000 100000)");
   bench->add_option("--threads", bench_options.threads, "threads of every parallel part (default: the cores available)")
       ->check(CLI::Range(1, 4096));

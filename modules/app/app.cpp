@@ -74,6 +74,10 @@ std::vector<Snapshot> written_steps(const fs::path& dir, const assembly::Model& 
       s.u.resize(m.dofs());
       for (std::size_t k = 0; k < m.grains.size(); ++k)
         s.u[3 * k] = st.x[k] - m.grains[k].x, s.u[3 * k + 1] = st.y[k] - m.grains[k].y, s.u[3 * k + 2] = st.rotation[k];
+      const fs::path contacts = dir / "states" / fmt::format("contacts-{:05d}.csv", s.step);
+      if (m.friction > 0 && fs::exists(contacts))  // the slipping ones, for the frames
+        for (const auto& row : io::read_csv(contacts).rows)
+          if (row.size() > 6 && row[6] == "1") s.slipping.push_back({std::stoi(row[0]), std::stoi(row[1])});
     }
     out.push_back(std::move(s));
   }
@@ -157,9 +161,12 @@ int run_here(const std::string& scene_file, const std::string& out_dir, const Ru
     if (vtk) fs::create_directories(fs::path(out_dir) / "vtk");
     auto observer = [&](const continuation::Step& s) {
       writer.add(s);
-      if (vtk) output::write_vtk_step(out_dir, model, s.step, s.lambda, s.u, writer.broken());
+      if (vtk) output::write_vtk_step(out_dir, model, s.step, s.lambda, s.u, writer.broken(), s.friction.get());
       snapshots.push_back({s.step, s.lambda, s.reaction, s.load_displacement, s.stretch, s.bend, s.slide,
-                           s.negative_eigenvalues, s.event, s.broken, frames ? s.u : std::vector<double>{}, s.contact});
+                           s.negative_eigenvalues, s.event, s.broken, frames ? s.u : std::vector<double>{}, s.contact, {}});
+      if (s.friction)
+        for (const auto& c : s.friction->contacts)
+          if (c.slipping) snapshots.back().slipping.push_back({c.i, c.j});
       if (tty)
         std::fprintf(stderr, "\r  step %5d  lambda %-12.6g  iterations %2d  negative eigenvalues %d  %-12s", s.step,
                      s.lambda, s.iterations, s.negative_eigenvalues, continuation::event_name(s.event));
@@ -237,6 +244,7 @@ int bench(const BenchOptions& o) {
   const linalg::Threads threads = linalg::use_threads(o.threads);
   if (o.load) return bench_load(o, threads);
   if (o.jammed) return bench_jammed(o.counts);
+  if (o.friction) return bench_friction(o.sides, o.repeats);
   std::vector<int> sides = o.sides.empty() ? std::vector<int>{10, 100, 316} : o.sides;
   const int repeats = std::max(o.repeats, 1);
   if (o.step) {

@@ -41,6 +41,7 @@ struct BenchOptions {
   bool factorizations = false; // --factorizations: CHOLMOD and MUMPS on 1 and on every MPI rank, time and memory per rank
   bool jammed = false;         // --jammed: the jammed generator at `counts` grains, and one step of its packing
   std::vector<int> counts;     // default 1000, 10000, 100000
+  bool friction = false;       // --friction: five Riks steps with and without [contact] friction, their ratio
 };
 
 // `lagrain bench`: per-iteration timings of each linear solver, or of one whole step.
@@ -227,6 +228,8 @@ int bench_load(const BenchOptions& options, const linalg::Threads& threads);
 int bench_factorizations(const BenchOptions& options);
 // `lagrain bench --jammed` (bench_jammed.cpp): generator time, packing fraction and contacts, one step.
 int bench_jammed(const std::vector<int>& counts);
+// `lagrain bench --friction` (bench_friction.cpp): five Riks steps with friction 0 and 0.5, medians, ratio.
+int bench_friction(const std::vector<int>& sides, int repeats);
 // The benchmark's jammed membrane: `count` grains, bonded within 1e-3, bottom clamped, top moved by 1.
 scene::Scene jammed_shear(int count);
 
@@ -244,6 +247,7 @@ struct Snapshot {
   std::vector<int> broken;  // pairs that failed into this step
   std::vector<double> u;
   double contact = 0;       // contact energy (issue 11)
+  std::vector<std::array<int, 2>> slipping;  // friction: contacts (i < j, sorted) at the Coulomb bound
 };
 
 // `bench`'s last line: median seconds to draw (with readback) and to write a frame of about `grains` grains.

@@ -216,7 +216,11 @@ void draw_run(const fs::path& dir, const scene::Scene& sc, const assembly::Model
     const auto& s = steps[k];
     for (int p : s.broken) f.broken[p] = 1, live.intact[p] = 0;  // broken for good from this step on
     f.contacts.clear();
-    for (const auto& c : assembly::active_contacts(live, s.u)) f.contacts.push_back({c.i, c.j});
+    f.slipping.clear();
+    for (const auto& c : assembly::active_contacts(live, s.u)) {
+      f.contacts.push_back({c.i, c.j});
+      f.slipping.push_back(std::binary_search(s.slipping.begin(), s.slipping.end(), std::array<int, 2>{c.i, c.j}));
+    }
     f.x.resize(m.grains.size());
     f.y.resize(m.grains.size());
     f.rotation.resize(m.grains.size());

@@ -69,7 +69,7 @@ Assembler::Assembler(const Model& model, AssemblerOptions options) : model_(mode
 
 void Assembler::pin(const std::vector<double>& u, Evaluation& out, bool want_matrix) {
   const Model& m = model_;
-  zero_.find(m, u, active_);
+  zero_.find(m, u, active_, {}, sticks_);
   // A pin that carries force holds no zero mode: a contact the rule found too weak to count holds it.
   // Its piece is looked at again with every row that is not round-off (pinning changes no equilibrium).
   if (pin_tolerance_ > 0 && !zero_.dofs().empty()) {
@@ -79,7 +79,7 @@ void Assembler::pin(const std::vector<double>& u, Evaluation& out, bool want_mat
         if (strict.empty()) strict.assign(m.grains.size(), 0);
         strict[zero_.piece(d / 3)] = 1;
       }
-    if (!strict.empty()) zero_.find(m, u, active_, strict);
+    if (!strict.empty()) zero_.find(m, u, active_, strict, sticks_);
   }
   std::vector<int> now;
   for (int d : zero_.dofs()) now.push_back(m.free_index[d]);
@@ -93,6 +93,10 @@ void Assembler::pin(const std::vector<double>& u, Evaluation& out, bool want_mat
   const auto mix = [&](int v) { h = (h ^ static_cast<std::uint32_t>(v)) * 1099511628211ull; };
   for (const auto& c : active_) mix(c[0]), mix(c[1]);
   mix(-1);
+  if (m.friction > 0) {  // stick and slip: a kink too
+    for (const auto& f : friction_now_.contacts) mix(f.slipping ? (f.ft > 0 ? 1 : 2) : 0);  // slip either way
+    mix(-1);
+  }
   for (int f : pinned_) mix(f);
   signature_ = h;
   if (pinned_.empty()) return;

@@ -45,6 +45,8 @@ struct Model {
   std::vector<char> intact;          // per pair: not failed (the continuation clears it on failure)
   bool contact = true;               // [contact] enabled
   double contact_stiffness = 1;      // k of (k/2) overlap^2
+  double friction = 0;               // [contact] friction: Coulomb's mu (0: frictionless, no history)
+  double tangential_stiffness = 1;   // [contact] tangential_stiffness: k_t of a sticking contact
   double length_scale = 1;           // mean radius: weighs rotations in norms
   double force_scale = 1;            // 1e-3 max(a, c, b/r^2) r sqrt(free): a force of a strain of
                                      // r/1000 on every free component; the convergence test's floor
@@ -74,6 +76,10 @@ struct Evaluation {
   std::vector<double> reactions;   // s_p = dE/du_p, per prescribed unknown
   double reaction = 0;             // R = sum_p s_p ubar_p
   double residual_norm = 0, reference_norm = 0;  // |r_f| and max(|s_p|, |lambda f|, force_scale)
+  // Friction (Model::friction > 0): what this increment's slip dissipates, the sum from the path's start
+  // through this state, and the contacts at the bound. `contact` holds the tangential springs' energy too.
+  double friction_work = 0, dissipated = 0;
+  int slipping = 0;
   double energy() const { return stretch + bend + slide + contact; }
   double relative_residual() const { return residual_norm / reference_norm; }
 };
@@ -83,7 +89,25 @@ struct Evaluation {
 struct Contact {
   int i = 0, j = 0;
   double overlap = 0, energy = 0;
-  double fx = 0, fy = 0;  // the force i exerts on j: minus the law's gradient on g_j
+  double fx = 0, fy = 0;  // the force i exerts on j: minus the law's gradient on g_j, plus friction's
+  double ft = 0;          // friction: the tangential part, along t = (-n_y, n_x), n from g_i to g_j
+  bool slipping = false;  // friction: at the Coulomb bound
+};
+
+// The tangential state of a frictional contact at an equilibrium (energies::friction): its tangential
+// force and the centre difference and rotations it was reached at, from which the next increment's
+// slip counts. A path's history: the states the path passed determine it, not the configuration.
+struct Friction {
+  int i = 0, j = 0;  // i < j
+  double ft = 0;     // force on j along t
+  double dx = 0, dy = 0, rot_i = 0, rot_j = 0;
+  bool slipping = false;
+};
+struct FrictionState {
+  std::vector<Friction> contacts;  // every active contact, sorted by (i, j)
+  double dissipated = 0;           // the frictional work from the path's start
+  std::vector<double> u;           // all unknowns at the state: a contact that closes in the next
+                                   // increment starts from f_t = 0 at the centres and turns of here
 };
 
 // Contact candidates are the grain pairs no intact pair joins with |d| <= (r_i + r_j)(1 + candidate_reach);
@@ -99,6 +123,9 @@ std::vector<std::array<int, 2>> contact_candidates(const Model& model, const std
 // (i, j); the second form with the intact flags of another moment (per pair; empty: all intact).
 std::vector<Contact> active_contacts(const Model& model, const std::vector<double>& u);
 std::vector<Contact> active_contacts(const Model& model, const std::vector<double>& u, const std::vector<char>& intact);
+// With the tangential forces of a state's friction (null: none) added to each contact's force.
+std::vector<Contact> active_contacts(const Model& model, const std::vector<double>& u, const std::vector<char>& intact,
+                                     const FrictionState* friction);
 // The smallest |d| / (r_i + r_j) over grains no intact pair joins along the straight motion from
 // u0 to u1 (infinity when none come near): a grain that jumps past another shows here.
 double closest_approach(const Model& model, const std::vector<double>& u0, const std::vector<double>& u1);
@@ -123,8 +150,9 @@ class ZeroModes {
  public:
   // At u with these active contacts (i < j); the pieces follow the model's pairs that still hold.
   // strict (per grain, read at each piece's root; empty: none): pieces whose rows count to round-off.
+  // sticks (per contact; empty: none): a sticking frictional contact holds its tangent too.
   void find(const Model& model, const std::vector<double>& u, const std::vector<std::array<int, 2>>& contacts,
-            const std::vector<char>& strict = {});
+            const std::vector<char>& strict = {}, const std::vector<char>& sticks = {});
   int piece(int grain) const { return cluster_[grain]; }
   const std::vector<int>& dofs() const { return dofs_; }  // unknowns, ascending
   const std::vector<PinCause>& causes() const { return causes_; }
@@ -155,6 +183,24 @@ class Assembler {
   // u: all 3n unknowns (prescribed ones already set to lambda * ubar). With want_matrix, also
   // assembles K_ff into matrix() and dr_dlambda.
   void evaluate(const std::vector<double>& u, double lambda, bool want_matrix, Evaluation& out);
+  // Friction: the state the increment starts from (null: none, every contact frictionless), read by
+  // every evaluate until set again; and the state the last evaluate reached (its u left empty: the
+  // caller's), which is the next increment's start if that evaluation is kept.
+  void set_friction(const FrictionState* start) { friction_start_ = start; }
+  const FrictionState& friction_state() const { return friction_now_; }
+  // The part of the residual's Jacobian that K_ff, being symmetric, leaves out: per frictional contact,
+  // rank-one terms u v^T on free indices (-1: prescribed): a slipping force mu f_n grows with the normal
+  // force, a sticking one with the slip's tilt term, and f_t turns with t and its lever arms
+  // (docs/model.md, "Friction"). GMRES applies them all; a direct update adds the slipping ones by
+  // Sherman-Morrison-Woodbury (linear.cpp).
+  struct Coupling {
+    std::array<int, 6> rows;
+    std::array<double, 6> u;
+    std::array<int, 4> cols;
+    std::array<double, 4> v;
+    bool slipping;
+  };
+  const std::vector<Coupling>& couplings() const { return couplings_; }
   const linalg::SymmetricMatrix& matrix() const { return matrix_; }
   // v^T K_ff v at u for v on the free unknowns, pair by pair in strain form (energies::curvature):
   // the Rayleigh quotient of a near-null mode to round-off of its own size, where v^T (K_ff v) has
@@ -220,6 +266,19 @@ class Assembler {
   double skin_ = INFINITY;
   bool within_skin(const std::vector<double>& u) const;
   void add_contacts(const std::vector<double>& u, bool want_matrix, Evaluation& out);
+  // Friction: the start of the increment, the state reached, and per sticking contact (i, j, its
+  // stiffness) with its direction a (energies::FrictionForce) for curvature and apply.
+  const FrictionState* friction_start_ = nullptr;
+  FrictionState friction_now_;
+  struct TangentRow {
+    int i, j;
+    double stiffness;
+    std::array<double, 6> a;
+  };
+  std::vector<TangentRow> tangent_rows_;
+  std::vector<Coupling> couplings_;
+  std::vector<char> sticks_;  // per active_ contact
+  void scatter(const int* dof, int n, const double* H);  // an n x n block into K_ff and K_fp ubar
   double contact_curvature(const std::vector<double>& u, const std::vector<double>& v) const;  // v on all unknowns
   void add_contact_apply(const std::vector<double>& u, const std::vector<double>& v, std::vector<double>& sum) const;
 };

@@ -46,6 +46,12 @@ std::array<double, 2> difference(const Model& m, int i, int j, const std::vector
           (m.grains[j].y - m.grains[i].y) + (u[3 * j + 1] - u[3 * i + 1])};
 }
 
+// a . v on a contact's unknowns (x_i, y_i, x_j, y_j, th_i, th_j), v on all unknowns.
+double tangent_dot(const std::array<double, 6>& a, int i, int j, const std::vector<double>& v) {
+  return a[0] * v[3 * i] + a[1] * v[3 * i + 1] + a[2] * v[3 * j] + a[3] * v[3 * j + 1] + a[4] * v[3 * i + 2] +
+         a[5] * v[3 * j + 2];
+}
+
 }  // namespace
 
 std::vector<std::array<int, 2>> contact_candidates(const Model& m, const std::vector<double>& u, double reach) {
@@ -216,11 +222,69 @@ bool Assembler::detect(const std::vector<double>& u) {
   return true;
 }
 
+void Assembler::scatter(const int* dof, int n, const double* H) {
+  const Model& m = model_;
+  for (int a = 0; a < n; ++a) {
+    double sum = 0;
+    for (int b = 0; b < n; ++b) {
+      sum += H[a * n + b] * ubar_full_[dof[b]];
+      const int fa = m.free_index[dof[a]], fb = m.free_index[dof[b]];
+      if (b < a || fa < 0 || fb < 0) continue;
+      const int row = std::min(fa, fb), col = std::max(fa, fb);
+      const auto first = matrix_.rowind.begin() + matrix_.colptr[col];
+      const auto last = matrix_.rowind.begin() + matrix_.colptr[col + 1];
+      matrix_.values[std::lower_bound(first, last, row) - matrix_.rowind.begin()] += H[a * n + b];
+    }
+    kfp_ubar_[dof[a]] += sum;
+  }
+}
+
+namespace {
+
+// The friction state of contact (i, j) at an increment's start, or null.
+const Friction* started(const FrictionState* start, int i, int j) {
+  if (!start) return nullptr;
+  const auto at = std::lower_bound(start->contacts.begin(), start->contacts.end(), std::array<int, 2>{i, j},
+                                   [](const Friction& f, const std::array<int, 2>& key) {
+                                     return f.i < key[0] || (f.i == key[0] && f.j < key[1]);
+                                   });
+  return at != start->contacts.end() && at->i == i && at->j == j ? &*at : nullptr;
+}
+
+// The friction of contact (i, j) at u from its start (energies::friction), its normal force k (overlap - e).
+energies::FrictionForce friction_at(const Model& m, const Friction& f, int i, int j, const std::array<double, 2>& d,
+                                    const std::vector<double>& u, double normal_force) {
+  return energies::friction(m.grains[i].radius, m.grains[j].radius, m.tangential_stiffness, m.friction * normal_force,
+                            d[0], d[1], f.dx, f.dy, u[3 * i + 2] - f.rot_i, u[3 * j + 2] - f.rot_j, f.ft);
+}
+
+}  // namespace
+
+std::vector<Contact> active_contacts(const Model& m, const std::vector<double>& u, const std::vector<char>& intact,
+                                     const FrictionState* friction) {
+  auto out = active_contacts(m, u, intact);
+  if (!friction) return out;
+  for (auto& c : out)
+    if (const Friction* f = started(friction, c.i, c.j)) {
+      const auto d = difference(m, c.i, c.j, u);
+      const double L = std::hypot(d[0], d[1]);
+      c.ft = f->ft, c.slipping = f->slipping;
+      c.fx += f->ft * (-d[1] / L), c.fy += f->ft * (d[0] / L);
+    }
+  return out;
+}
+
 void Assembler::add_contacts(const std::vector<double>& u, bool want_matrix, Evaluation& out) {
   const Model& m = model_;
   out.contact = 0;
   out.contacts = 0;
+  out.friction_work = 0, out.slipping = 0;
   active_.clear();
+  sticks_.clear();
+  tangent_rows_.clear();
+  couplings_.clear();
+  const bool frictional = m.friction > 0;
+  friction_now_.contacts.clear();
   energies::Vec4 g;
   energies::Mat4 H;
   for (const auto& c : candidates_) {  // serial, in (i, j) order: few, and the sum order is fixed
@@ -232,23 +296,61 @@ void Assembler::add_contacts(const std::vector<double>& u, bool want_matrix, Eva
     out.contact += e.energy;
     ++out.contacts;
     active_.push_back({i, j});
-    const int dof[4] = {3 * i, 3 * i + 1, 3 * j, 3 * j + 1};
+    const int dof[6] = {3 * i, 3 * i + 1, 3 * j, 3 * j + 1, 3 * i + 2, 3 * j + 2};
     for (int a = 0; a < 4; ++a) force_[dof[a]] += g[a];
-    if (!want_matrix) continue;
-    for (int a = 0; a < 4; ++a) {
-      double sum = 0;
-      for (int b = 0; b < 4; ++b) {
-        sum += H[a * 4 + b] * ubar_full_[dof[b]];
-        const int fa = m.free_index[dof[a]], fb = m.free_index[dof[b]];
-        if (b < a || fa < 0 || fb < 0) continue;
-        const int row = std::min(fa, fb), col = std::max(fa, fb);
-        const auto first = matrix_.rowind.begin() + matrix_.colptr[col];
-        const auto last = matrix_.rowind.begin() + matrix_.colptr[col + 1];
-        matrix_.values[std::lower_bound(first, last, row) - matrix_.rowind.begin()] += H[a * 4 + b];
-      }
-      kfp_ubar_[dof[a]] += sum;
+    if (want_matrix) scatter(dof, 4, H.data());
+    sticks_.push_back(0);
+    if (!frictional) continue;
+    Friction now{i, j, 0, d[0], d[1], u[3 * i + 2], u[3 * j + 2], false};
+    const Friction* f = started(friction_start_, i, j);
+    Friction closing;  // a contact that closes in this increment: from f_t = 0 where the increment began
+    if (!f && friction_start_ && friction_start_->u.size() == u.size()) {
+      const auto& u0 = friction_start_->u;
+      const auto d0 = difference(m, i, j, u0);
+      closing = {i, j, 0, d0[0], d0[1], u0[3 * i + 2], u0[3 * j + 2], false};
+      f = &closing;
     }
+    if (f) {
+      const double normal = std::hypot(g[2], g[3]);  // k (overlap - e): the law's force
+      const auto t = friction_at(m, *f, i, j, d, u, normal);
+      now.ft = t.ft, now.slipping = t.slipping;
+      out.friction_work += t.work, out.slipping += t.slipping;
+      out.contact += 0.5 * t.ft * t.ft / m.tangential_stiffness;  // the spring's energy
+      for (int a = 0; a < 6; ++a) force_[dof[a]] -= t.ft * t.a[a];
+      if (normal > 0) {
+        // r = -f_t a: d/du = -a (df_t/du)^T - f_t da/du. With n_d = (-n, n) and t_d = (-t, t) on (g_i, g_j),
+        // df_t/du = -k_t (a + tilt n_d) sticking, -sign mu k n_d slipping; da/du = p t_d^T / L + q n_d^T / 2
+        // with p = (n, -n, 0, 0, 0, 0), q = (0, 0, 0, 0, -1, -1). K_ff holds k_t a a^T.
+        const double L = std::hypot(d[0], d[1]), nx = d[0] / L, ny = d[1] / L;
+        const double along = t.slipping ? std::copysign(m.friction * m.contact_stiffness, t.ft)
+                                        : m.tangential_stiffness * t.tilt;
+        Coupling cn, ct;
+        for (int a = 0; a < 6; ++a) cn.rows[a] = ct.rows[a] = m.free_index[dof[a]];
+        cn.cols = ct.cols = {m.free_index[dof[0]], m.free_index[dof[1]], m.free_index[dof[2]], m.free_index[dof[3]]};
+        for (int a = 0; a < 6; ++a) cn.u[a] = along * t.a[a] + (a >= 4 ? 0.5 * t.ft : 0.0);
+        cn.v = {-nx, -ny, nx, ny};
+        cn.slipping = t.slipping;
+        ct.u = {-t.ft * nx / L, -t.ft * ny / L, t.ft * nx / L, t.ft * ny / L, 0, 0};
+        ct.v = {-t.a[2], -t.a[3], t.a[2], t.a[3]};
+        ct.slipping = false;
+        couplings_.push_back(cn);
+        couplings_.push_back(ct);
+      }
+      if (t.stiffness > 0) {
+        sticks_.back() = 1;
+        tangent_rows_.push_back({i, j, t.stiffness, t.a});
+        if (want_matrix) {
+          double K[36];
+          for (int a = 0; a < 6; ++a)
+            for (int b = 0; b < 6; ++b) K[a * 6 + b] = t.stiffness * t.a[a] * t.a[b];
+          scatter(dof, 6, K);
+        }
+      }
+    }
+    friction_now_.contacts.push_back(now);
   }
+  friction_now_.dissipated = (friction_start_ ? friction_start_->dissipated : 0.0) + out.friction_work;
+  out.dissipated = friction_now_.dissipated;
 }
 
 double Assembler::contact_curvature(const std::vector<double>& u, const std::vector<double>& v) const {
@@ -259,6 +361,10 @@ double Assembler::contact_curvature(const std::vector<double>& u, const std::vec
     const auto d = difference(m, i, j, u);
     sum += energies::contact_curvature(m.grains[i].radius, m.grains[j].radius, m.contact_stiffness, d[0], d[1],
                                        {v[3 * i], v[3 * i + 1], v[3 * j], v[3 * j + 1]});
+  }
+  for (const auto& r : tangent_rows_) {  // sticking friction: k_t (a . v)^2, at the last evaluate
+    const double w = tangent_dot(r.a, r.i, r.j, v);
+    sum += r.stiffness * w * w;
   }
   return sum;
 }
@@ -272,6 +378,11 @@ void Assembler::add_contact_apply(const std::vector<double>& u, const std::vecto
     energies::contact_apply(m.grains[i].radius, m.grains[j].radius, m.contact_stiffness, d[0], d[1],
                             {v[3 * i], v[3 * i + 1], v[3 * j], v[3 * j + 1]}, h);
     sum[3 * i] += h[0], sum[3 * i + 1] += h[1], sum[3 * j] += h[2], sum[3 * j + 1] += h[3];
+  }
+  for (const auto& r : tangent_rows_) {  // sticking friction: k_t (a . v) a, at the last evaluate
+    const double w = r.stiffness * tangent_dot(r.a, r.i, r.j, v);
+    const int dof[6] = {3 * r.i, 3 * r.i + 1, 3 * r.j, 3 * r.j + 1, 3 * r.i + 2, 3 * r.j + 2};
+    for (int a = 0; a < 6; ++a) sum[dof[a]] += w * r.a[a];
   }
 }
 

@@ -304,6 +304,8 @@ Model build_model(const scene::Scene& scene) {
   m.intact.assign(m.pairs.size(), 1);
   m.contact = scene.contact.enabled;
   m.contact_stiffness = scene.contact.stiffness.value_or(in.a);
+  m.friction = scene.contact.friction;
+  m.tangential_stiffness = scene.contact.tangential_stiffness.value_or(m.contact_stiffness);
 
   m.load.assign(N, 0.0);
   for (std::size_t l = 0; l < scene.loads.size(); ++l) {

@@ -109,7 +109,7 @@ int ZeroModes::prescribed_rank(const Model& m, int r, const std::vector<double>*
 }
 
 void ZeroModes::find(const Model& m, const std::vector<double>& u, const std::vector<std::array<int, 2>>& contacts,
-                     const std::vector<char>& strict) {
+                     const std::vector<char>& strict, const std::vector<char>& sticks) {
   clusters(m);
   dofs_.clear();
   causes_.clear();
@@ -142,6 +142,21 @@ void ZeroModes::find(const Model& m, const std::vector<double>& u, const std::ve
     const Row rx = row(m, 3 * k, &u), ry = row(m, 3 * k + 1, &u);
     return Row{nx * rx[0] + ny * ry[0], nx * rx[1] + ny * ry[1], nx * rx[2] + ny * ry[2]};
   };
+  // A sticking frictional contact's tangential row (energies::friction's slip at the contact point): the
+  // translation along t = (-n_y, n_x) of its grain k and, whatever the sign, minus its lever arm times
+  // the rotation (the rotation row divided by L is the piece's angle).
+  const auto sticking = [&](int c) { return !sticks.empty() && sticks[c]; };
+  const auto tangent_row = [&](const std::array<int, 2>& c, int k, double sign) {
+    const int i = c[0], j = c[1];
+    const double dx = (m.grains[j].x - m.grains[i].x) + (u[3 * j] - u[3 * i]);
+    const double dy = (m.grains[j].y - m.grains[i].y) + (u[3 * j + 1] - u[3 * i + 1]);
+    const double d = std::sqrt(dx * dx + dy * dy), tx = -sign * dy / d, ty = sign * dx / d;
+    const double rho_i = 0.5 * (m.grains[i].radius - m.grains[j].radius + d), lever = k == i ? rho_i : d - rho_i;
+    const Row rx = row(m, 3 * k, &u), ry = row(m, 3 * k + 1, &u), rr = row(m, 3 * k + 2, &u);
+    const double turn = lever / m.length_scale;
+    return Row{tx * rx[0] + ty * ry[0] - turn * rr[0], tx * rx[1] + ty * ry[1] - turn * rr[1],
+               tx * rx[2] + ty * ry[2] - turn * rr[2]};
+  };
   // Contacts that touch a loose piece, by piece; a piece held by its constraints holds from the start.
   std::vector<std::vector<int>> touching(L);
   for (std::size_t c = 0; c < contacts.size(); ++c) {
@@ -164,7 +179,8 @@ void ZeroModes::find(const Model& m, const std::vector<double>& u, const std::ve
       const int k = other(c, q);
       if (!holding(k)) continue;
       const int mine = k == contacts[c][0] ? contacts[c][1] : contacts[c][0];
-      if (add(q, normal_row(contacts[c], mine, mine == contacts[c][1] ? 1.0 : -1.0))) {
+      const double sign = mine == contacts[c][1] ? 1.0 : -1.0;
+      if (add(q, normal_row(contacts[c], mine, sign)) || (sticking(c) && add(q, tangent_row(contacts[c], mine, sign)))) {
         held[q] = 1;
         return true;
       }
@@ -244,10 +260,13 @@ void ZeroModes::find(const Model& m, const std::vector<double>& u, const std::ve
         const int i = contacts[c][0], j = contacts[c][1];
         const int qi = index[cluster_[i]], qj = index[cluster_[j]];
         if (qi != members[t] || qj < 0 || slot[qj] < 0) continue;  // within the group, each contact once
-        std::vector<double> w(dim, 0.0);
-        const Row vi = normal_row(contacts[c], i, -1.0), vj = normal_row(contacts[c], j, 1.0);
-        for (int a = 0; a < 3; ++a) w[3 * slot[qi] + a] += vi[a], w[3 * slot[qj] + a] += vj[a];
-        all.add(std::move(w), group_sine);
+        for (int part = 0; part < (sticking(c) ? 2 : 1); ++part) {
+          std::vector<double> w(dim, 0.0);
+          const Row vi = part == 0 ? normal_row(contacts[c], i, -1.0) : tangent_row(contacts[c], i, -1.0);
+          const Row vj = part == 0 ? normal_row(contacts[c], j, 1.0) : tangent_row(contacts[c], j, 1.0);
+          for (int a = 0; a < 3; ++a) w[3 * slot[qi] + a] += vi[a], w[3 * slot[qj] + a] += vj[a];
+          all.add(std::move(w), group_sine);
+        }
       }
     for (std::size_t t = 0; t < members.size(); ++t) pin(members[t], all, 3 * static_cast<int>(t), dim);
     for (int p : members) slot[p] = -1, held[p] = 1;

@@ -2,6 +2,7 @@
 // tangent and the new direction in it, the first step that must leave the known branch, and the
 // path's events at a bifurcation (switch or stay) and where two branches meet.
 module;
+#include <memory>
 #include <algorithm>
 #include <cmath>
 #include <cstdlib>

@@ -2,6 +2,7 @@
 // and the location of a fold (dlambda/ds changes sign) or a bifurcation (the inertia of K_ff
 // changes) between two converged steps by the one root finder.
 module;
+#include <memory>
 #include <algorithm>
 #include <cmath>
 #include <cstdlib>

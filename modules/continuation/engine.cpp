@@ -46,6 +46,7 @@ void Tracer::rebuild() {
 bool Tracer::evaluate(Point& x) {
   const auto t = Clock::now();
   assembly::apply_prescribed(m_, x.lambda, x.u);
+  asm_->set_friction(x.friction.get());
   asm_->evaluate(x.u, x.lambda, true, ev_);
   ++evaluations_;
   if (pin_reference_ && asm_->pinned_dofs() != *pin_reference_) pins_moved_ = true;
@@ -199,7 +200,18 @@ double Tracer::largest_entry() const {
 }
 
 // Copies the evaluation at the converged point (later evaluations overwrite ev_).
-void Tracer::keep(Solved& s) const {
+void Tracer::keep(Solved& s) {
+  // Friction: the state reached becomes the point's own, the start of every increment from it; the
+  // evaluation there again (the same forces) gives K_ff of that increment, as a resumed run has it.
+  if (m_.friction > 0) {
+    const bool touching = ev_.contacts > 0;  // without contacts there is nothing to commit or evaluate again
+    if (touching) evaluate(s.x);
+    auto state = std::make_shared<assembly::FrictionState>(asm_->friction_state());
+    state->u = s.x.u;
+    s.x.friction = std::move(state);
+    if (touching) evaluate(s.x);
+  }
+  s.slipping = ev_.slipping;
   s.load_displacement = load_displacement(m_, s.x.u);
   s.stretch = ev_.stretch;
   s.bend = ev_.bend;

@@ -2,6 +2,7 @@
 // is reached (the one root finder), and settling there: the pairs let go at fixed lambda, clusters
 // cut loose pinned, the cascade of pairs the new state overloads.
 module;
+#include <memory>
 #include <algorithm>
 #include <cmath>
 #include <cstdint>
@@ -123,7 +124,10 @@ bool Tracer::settle(Solved& cur, Tangent& t0, std::string& why) {
 // resting on contacts snaps). Descends the potential at fixed lambda to the next stable state:
 // steps -(K_ff + mu W)^-1 r, kept when Pi does not grow, mu quartered after each kept step and
 // quadrupled after each refused one (Levenberg-Marquardt), so the end is Newton's.
-double Tracer::potential(const Point& x) const { return ev_.energy() - x.lambda * load_displacement(m_, x.u); }
+// Friction: plus the work its slip since the increment's start dissipates (the incremental potential).
+double Tracer::potential(const Point& x) const {
+  return ev_.energy() + ev_.friction_work - x.lambda * load_displacement(m_, x.u);
+}
 
 bool Tracer::descend(Point& x, int& iterations, std::vector<double>& history) {
   if (!evaluate(x) || m_.free() == 0) return false;

@@ -2,6 +2,7 @@
 // converged step recorded, the events that end a step (a failure threshold, a fold, a bifurcation,
 // the first step of a switched branch) each handled by a function of its own; and the path state.
 module;
+#include <memory>
 #include <algorithm>
 #include <cmath>
 #include <cstdlib>
@@ -23,6 +24,7 @@ Summary Tracer::run() {
   Solved s0;
   s0.x = {std::vector<double>(m_.dofs(), 0.0), 0.0};
   if (!evaluate(s0.x)) return finish(Termination::no_convergence, "non-finite energy at the reference state");
+  if (m_.friction > 0) keep(s0);  // friction: the contacts there start their history (K_ff with them)
   s0.history = {ev_.relative_residual()};
   if (factorize(Refactor::reference) == linalg::FactorStatus::singular) {
     keep(s0);
@@ -70,6 +72,11 @@ Summary Tracer::start(const PathState& c) {
   summary_.broken = c.broken;
   Solved s0;
   s0.x = {c.u, c.lambda};
+  if (m_.friction > 0) {
+    auto state = std::make_shared<assembly::FrictionState>(c.friction);
+    state->u = c.u;  // the path state's u is the friction state's
+    s0.x.friction = std::move(state);
+  }
   if (!evaluate(s0.x)) return finish(Termination::no_convergence, "the path state's equilibrium is not finite");
   keep(s0);
   if (s0.pinned != c.pins)
@@ -100,6 +107,7 @@ PathState Tracer::state(const Solved& s0, const Loop& l) const {
   c.pins = s0.pinned;
   c.known_lambda = l.known.lambda, c.known = l.known.u;
   c.contact_pattern = asm_->pattern_contacts();  // contact (issue 11)
+  if (s0.x.friction) c.friction.contacts = s0.x.friction->contacts, c.friction.dissipated = s0.x.friction->dissipated;
   c.origin_lambda = l.origin.lambda, c.origin = l.origin.u;
   return c;
 }
@@ -342,6 +350,10 @@ bool Tracer::record(const Solved& sv, Event event, double ds, const char* branch
   s.history = sv.history;
   s.u = sv.x.u;
   s.pinned = sv.pinned, s.pin_causes = sv.pin_causes;
+  s.friction = sv.x.friction, s.slipping = sv.slipping;
+  if (sv.x.friction)
+    summary_.slipping = sv.slipping, summary_.frictional_contacts = static_cast<int>(sv.x.friction->contacts.size()),
+    summary_.dissipated = sv.x.friction->dissipated;
   summary_.pinned_rotation = static_cast<int>(std::count(sv.pin_causes.begin(), sv.pin_causes.end(), 0));
   summary_.pinned_rattler = static_cast<int>(std::count(sv.pin_causes.begin(), sv.pin_causes.end(), 1));
   summary_.pinned_floppy = static_cast<int>(std::count(sv.pin_causes.begin(), sv.pin_causes.end(), 2));

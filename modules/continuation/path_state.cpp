@@ -19,7 +19,7 @@ namespace {
 // Version 1 was output's field-by-field copy; 2 drops fresh_branch for the pending switch (known)
 // and adds the inertia either side of each critical point, the branch's origin and the contact
 // pattern (issue 11).
-constexpr std::uint32_t state_version = 3;  // 3: the pinned zero modes
+constexpr std::uint32_t state_version = 4;  // 3: the pinned zero modes; 4: friction
 
 struct Writer {
   std::string bytes;
@@ -89,9 +89,15 @@ template <class IO> void failed_pair(IO& io, Break& b) {
   io.field(b.pair, "broken.pair"), io.field(b.step, "broken.step"), io.field(b.lambda, "broken.lambda");
   io.field(b.criterion, "broken.criterion");
 }
+template <class IO> void friction_contact(IO& io, assembly::Friction& f) {
+  io.field(f.i, "friction.i"), io.field(f.j, "friction.j"), io.field(f.ft, "friction.ft");
+  io.field(f.dx, "friction.dx"), io.field(f.dy, "friction.dy"), io.field(f.rot_i, "friction.rot_i");
+  io.field(f.rot_j, "friction.rot_j"), io.field(f.slipping, "friction.slipping");
+}
 // The smallest number of bytes a record can take (strings empty): a count that needs more is false.
 constexpr std::size_t critical_size = 3 * sizeof(int) + sizeof(double) + sizeof(Event) + 8;
 constexpr std::size_t break_size = 2 * sizeof(int) + sizeof(double) + 8;
+constexpr std::size_t friction_size = 2 * sizeof(int) + 5 * sizeof(double) + sizeof(bool);
 
 template <class IO> void fields(IO& io, PathState& c) {
   io.field(c.step, "step"), io.field(c.arc, "arc"), io.field(c.ds, "ds"), io.field(c.neg_ref, "neg_ref");
@@ -107,6 +113,8 @@ template <class IO> void fields(IO& io, PathState& c) {
   io.field(c.origin_lambda, "origin_lambda"), io.field(c.origin, "origin");
   io.field(c.contact_pattern, "contact_pattern");
   io.field(c.pins, "pins");
+  io.records(c.friction.contacts, "friction", friction_size, friction_contact<IO>);
+  io.field(c.friction.dissipated, "dissipated");
 }
 
 }  // namespace
@@ -144,6 +152,9 @@ PathState deserialize(std::string_view bytes) {
   if (!c.origin.empty() && c.origin.size() != c.u.size()) bad(fmt::format("origin of {} unknowns", c.origin.size()));
   for (const int d : c.pins)
     if (d < 0 || static_cast<std::size_t>(d) >= c.u.size()) bad(fmt::format("pinned unknown {} out of range", d));
+  const auto grains = static_cast<int>(c.u.size() / 3);
+  for (const auto& f : c.friction.contacts)
+    if (f.i < 0 || f.i >= f.j || f.j >= grains) bad(fmt::format("friction contact ({}, {}) out of range", f.i, f.j));
   for (const auto& p : c.critical)
     if (p.type != Event::limit && p.type != Event::bifurcation) bad("a critical point of unknown type");
   for (const auto& b : c.broken)

@@ -3,6 +3,7 @@
 // under the forces -r_f until the relative residual of docs/model.md "Convergence" is below relax_tolerance.
 // No matrix is needed for that; K_ff is factorised once per converged state only for its inertia.
 module;
+#include <memory>
 #include <algorithm>
 #include <chrono>
 #include <cmath>
@@ -80,6 +81,7 @@ class Relaxer {
   bool evaluate(std::vector<double>& u, double lambda, bool matrix = false) {
     const auto t = Clock::now();
     assembly::apply_prescribed(m_, lambda, u);
+    as_.set_friction(friction_.get());
     as_.evaluate(u, lambda, matrix, ev_);
     summary_.assemble_seconds += std::chrono::duration<double>(Clock::now() - t).count();
     return std::isfinite(ev_.residual_norm) && std::isfinite(ev_.energy());
@@ -131,6 +133,12 @@ class Relaxer {
   // The converged state at (u, lambda) as a Step, with the inertia of K_ff from one factorisation.
   bool record(std::vector<double>& u, double lambda, int iterations, std::vector<double> history) {
     evaluate(u, lambda, true);
+    if (m_.friction > 0) {  // the state reached is where the next lambda's increment starts (as Tracer::keep)
+      auto state = std::make_shared<assembly::FrictionState>(as_.friction_state());
+      state->u = u;
+      friction_ = std::move(state);
+      evaluate(u, lambda, true);
+    }
     if (as_.patterns() != patterns_seen_) solver_.new_pattern(), patterns_seen_ = as_.patterns();  // contact (issue 11)
     singular_ = m_.free() > 0 && solver_.factorize(as_.matrix()) == linalg::FactorStatus::singular;
     Step s;
@@ -148,6 +156,10 @@ class Relaxer {
     s.arc_length = s.dlambda_ds = NAN;  // relax follows no tangent
     s.history = std::move(history);     // before the first and after the last FIRE iteration only
     s.u = u;
+    s.friction = friction_, s.slipping = ev_.slipping;
+    if (friction_)
+      summary_.slipping = ev_.slipping, summary_.frictional_contacts = static_cast<int>(friction_->contacts.size()),
+      summary_.dissipated = friction_->dissipated;
     summary_.final_lambda = lambda;
     if (step_ > 0) summary_.steps = step_;
     ++step_;
@@ -169,6 +181,7 @@ class Relaxer {
   linalg::SparseSolver solver_;
   assembly::Evaluation ev_;
   std::vector<double> mass_;  // lumped, per free unknown
+  std::shared_ptr<const assembly::FrictionState> friction_;  // friction: the last recorded state's
   double dt0_ = 1;
   bool singular_ = false;     // K_ff of the last recorded state
   int step_ = 0;

@@ -1,6 +1,7 @@
 // The one root finder of the path follower: regula falsi with the Illinois modification, on the
 // step length from a converged state, used to locate folds, bifurcations and failure thresholds.
 module;
+#include <memory>
 #include <functional>
 module lagrain.continuation;
 import :tracer;

@@ -2,6 +2,7 @@
 // at fixed lambda for load control), the predictor of each strategy, landing on lambda_end, and
 // the tests that reject a step which jumped to another branch.
 module;
+#include <memory>
 #include <algorithm>
 #include <cstdint>
 #include <cmath>
@@ -158,8 +159,10 @@ bool Tracer::jumped(const Point& x0, const Point& predicted, const Point& x) con
 // a finite energy that no small increment matches (the predictor is unbounded near the fold, so
 // the distance test of Riks cannot see it).
 bool Tracer::same_branch(const Solved& a, const Solved& b) const {
-  const double Pa = a.stretch + a.bend + a.slide + a.contact - a.x.lambda * a.load_displacement;
-  const double Pb = b.stretch + b.bend + b.slide + b.contact - b.x.lambda * b.load_displacement;
+  // Friction: the work the prescribed motion does is stored or dissipated.
+  const auto spent = [](const Solved& s) { return s.x.friction ? s.x.friction->dissipated : 0.0; };
+  const double Pa = a.stretch + a.bend + a.slide + a.contact + spent(a) - a.x.lambda * a.load_displacement;
+  const double Pb = b.stretch + b.bend + b.slide + b.contact + spent(b) - b.x.lambda * b.load_displacement;
   const double Ga = a.reaction - a.load_displacement, Gb = b.reaction - b.load_displacement;
   const double dl = b.x.lambda - a.x.lambda;
   const double mismatch = std::abs((Pb - Pa) - 0.5 * (Ga + Gb) * dl);

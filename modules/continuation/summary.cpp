@@ -1,6 +1,7 @@
 // The summary: names of events and terminations, the one-line and full reports, what was asked,
 // and where failures lie.
 module;
+#include <memory>
 #include <algorithm>
 #include <cmath>
 #include <string>
@@ -110,6 +111,14 @@ std::string Summary::full() const {
     row("band orientation", fmt::format("{:.1f} degrees from x", band_angle));
     row("band width", fmt::format("{:.3g} (twice the interquartile range across it)", band_width));
   }
+  if (friction > 0) {
+    s += "\nFriction\n";
+    row("coefficient", fmt::format("{}", friction));
+    row("contacts slipping", fmt::format("{} of {} in the last state", slipping, frictional_contacts));
+    row("work dissipated", fmt::format("{:.6g}", dissipated));
+    row("inertia", "of the incremental problem (Hill): slipping contacts free tangentially, sticking ones "
+                   "their spring (docs/model.md, Friction)");
+  }
   s += "\nCritical points\n";
   if (critical.empty()) s += "  none\n";
   else s += fmt::format("  {:>11}  {:>31}  {:<12} {:<9} {}\n", "step", "lambda", "type", "inertia", "what was done");
@@ -126,6 +135,7 @@ Summary describe(const assembly::Model& model, const scene::PathOptions& options
   s.grains = static_cast<int>(model.grains.size());
   s.pairs = static_cast<int>(model.pairs.size());
   s.dropped = model.dropped;
+  s.friction = model.friction;
   if (model.jammed.minimisations > 0)
     s.packing_fraction = model.jammed.packing_fraction, s.packing_contacts = model.jammed.contacts_per_grain,
     s.packing_rattlers = model.jammed.rattlers;

@@ -6,6 +6,7 @@
 // and the refinement against the true K_ff removes the shift's error (the bordered matrix is
 // regular at a fold and on a branch).
 module;
+#include <memory>
 #include <algorithm>
 #include <cmath>
 #include <iterator>

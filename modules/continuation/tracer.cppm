@@ -110,6 +110,9 @@ struct Tangent {
 struct Point {
   std::vector<double> u;  // all 3n unknowns
   double lambda = 0;
+  // Friction: the state the increment to this point starts from (null: frictionless or none yet). A
+  // point made from a kept one starts from that one's state; keep() makes it the kept point's own.
+  std::shared_ptr<const assembly::FrictionState> friction;
 };
 
 // A converged equilibrium with what the solver learnt there.
@@ -124,6 +127,7 @@ struct Solved {
   double stretch = 0, bend = 0, slide = 0, reaction = 0, residual = 0;
   double contact = 0;       // contact energy (issue 11)
   int contacts = 0;         // active contacts (issue 11)
+  int slipping = 0;         // friction: contacts at the Coulomb bound
   double load_displacement = 0;  // f . u: what lambda f works through
   double mu = NAN;          // eigenvalue of K_ff nearest zero, when it was computed
   std::vector<double> mode; // its eigenvector (free components, unit 2-norm)
@@ -196,7 +200,7 @@ class Tracer {
   void orient_at_kink(const Solved& s0, Solved& s1);
   double nearest_eigenvalue(const Point& x, std::vector<double>& mode);
   double largest_entry() const;  // max |K_ff| of the current matrix
-  void keep(Solved& s) const;
+  void keep(Solved& s);
   double lambda_scale(double lambda) const;
   Summary finish(Termination t, std::string message);
   Summary stopped(const Solved& s);
@@ -210,6 +214,7 @@ class Tracer {
   // linear.cpp: the corrector's Newton update (du_, dl) at the current evaluation; false: singular.
   bool newton_update(const Tangent* plane, double rel, double& dl);
   void direct_update(const Tangent* plane, double& dl);
+  void add_couplings(const std::vector<std::vector<double>*>& xs);
   bool krylov_update(const Tangent* plane, double rel, double& dl);
   Refactor stale_reason(linalg::KrylovStatus status) const;
 

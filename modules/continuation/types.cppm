@@ -3,11 +3,13 @@
 module;
 #include <cmath>
 #include <functional>
+#include <memory>
 #include <string>
 #include <string_view>
 #include <utility>
 #include <vector>
 export module lagrain.continuation:types;
+import lagrain.assembly;
 
 export namespace lagrain::continuation {
 
@@ -38,6 +40,11 @@ struct Step {
   // (assembly::PinCause: 0 rotation, 1 rattler, 2 floppy).
   std::vector<int> pinned;
   std::vector<char> pin_causes;
+  // Friction ([contact] friction > 0; else null): each contact's tangential force and whether it slips,
+  // and the frictional work from the path's start (path.csv's `dissipated`).
+  std::shared_ptr<const assembly::FrictionState> friction;
+  int slipping = 0;
+  double dissipated() const { return friction ? friction->dissipated : 0.0; }
   double energy() const { return stretch + bend + slide + contact; }
 };
 
@@ -86,6 +93,7 @@ struct PathState {
   std::vector<CriticalPoint> critical;
   std::vector<Break> broken;
   std::vector<int> contact_pattern;  // contact pairs K_ff's pattern holds (Assembler::pattern_contacts)
+  assembly::FrictionState friction;  // friction: the state at u, where the next increment starts
   // Non-empty: the next step is a branch switch from this bifurcation point, and this is the known
   // branch's tangent there (the switch's hyperplane is parallel to it; the step must leave it).
   double known_lambda = 0;
@@ -126,6 +134,10 @@ struct Summary {
   // Zero modes (docs/model.md, "Zero modes"): components pinned in the last state, by cause, and the most
   // pinned in one state along the path.
   int pinned_rotation = 0, pinned_rattler = 0, pinned_floppy = 0, pinned = 0;
+  // Friction ([contact] friction > 0): its coefficient, the last state's contacts and those slipping,
+  // the work dissipated from the path's start.
+  double friction = 0, dissipated = 0;
+  int frictional_contacts = 0, slipping = 0;
   std::vector<int> dropped;   // [grains] loose = "drop": the grains removed (ids of the generated packing)
   // lattice = "jammed": the packing fraction, contacts per grain that is not a rattler, rattlers (NaN: not one).
   double packing_fraction = NAN, packing_contacts = NAN;

@@ -1,6 +1,6 @@
-// lagrain.energies:contact — frictionless unilateral contact of two discs:
-// E_c = (k/2) max(0, r_i + r_j - |d| - e)^2 with d = g_j - g_i and e = 1e-12 (r_i + r_j) (round-off). Rotations do not enter (no friction:
-// a frictional law would make the path history-dependent), so the law acts on (x_i, y_i, x_j, y_j).
+// lagrain.energies:contact — unilateral contact of two discs:
+// E_c = (k/2) max(0, r_i + r_j - |d| - e)^2 with d = g_j - g_i and e = 1e-12 (r_i + r_j) (round-off), on
+// (x_i, y_i, x_j, y_j); and Coulomb friction over one increment (friction below), which adds the rotations.
 module;
 #include <array>
 #include <cmath>
@@ -74,6 +74,48 @@ inline void contact_apply(double ri, double rj, double k, double dx, double dy, 
   const double along = k * (nx * wx + ny * wy), across = -k * beyond / L * (nx * wy - ny * wx);
   const double hx = along * nx - across * ny, hy = along * ny + across * nx;
   out = {-hx, -hy, hx, hy};
+}
+
+// Coulomb friction over one increment of the path (Cundall and Strack's tangential spring): the
+// tangential force f_t that j feels along t = (-n_y, n_x), from f_start at the increment's start, where
+// the centre difference was d0 and the rotations have since turned by dth_i, dth_j. The contact point
+// lies on the line of centres in the middle of the overlap, at rho_i = (r_i - r_j + |d|) / 2 from g_i
+// and rho_j = |d| - rho_i from g_j, and the increment's slip of j's material past i's there is
+//   s = rho_i (alpha - dth_i) + rho_j (alpha - dth_j),   alpha the angle from d0 to d,
+// which a rigid motion of the pair leaves zero exactly. Trial f_start - k_t s: below bound = mu f_n
+// it sticks; at or beyond it slips, f_t = bound with the trial's sign, and bound (|trial| - bound) / k_t
+// is the work the slip dissipates. The force acts at the contact point: on the unknowns
+// (x_i, y_i, x_j, y_j, th_i, th_j) the residual gains -f_t a, a = (-t, t, -rho_i, -rho_j), and the
+// matrix stiffness a a^T: k_t sticking, 0 slipping (the increment's tangent with bound and
+// direction held: docs/model.md, "Friction").
+struct FrictionForce {
+  double ft = 0;           // tangential force on j along t
+  bool slipping = false;   // at the bound
+  double work = 0;         // dissipated by this increment's slip
+  double stiffness = 0;    // k_t sticking, 0 slipping
+  std::array<double, 6> a{};  // d(slip) on (x_i, y_i, x_j, y_j, th_i, th_j) at fixed lever arms
+  double tilt = 0;            // alpha - (dth_i + dth_j) / 2: d(slip)/dd = t + tilt n
+};
+
+inline FrictionForce friction(double ri, double rj, double kt, double bound, double dx, double dy, double dx0,
+                              double dy0, double dth_i, double dth_j, double f_start) {
+  FrictionForce out;
+  const double L = std::hypot(dx, dy);
+  if (!(L > 0)) return out;
+  const double nx = dx / L, ny = dy / L, tx = -ny, ty = nx;
+  const double alpha = std::atan2(dx0 * dy - dy0 * dx, dx0 * dx + dy0 * dy);
+  const double rho_i = 0.5 * (ri - rj + L), rho_j = L - rho_i;
+  const double slip = rho_i * (alpha - dth_i) + rho_j * (alpha - dth_j);
+  const double trial = f_start - kt * slip;
+  out.a = {-tx, -ty, tx, ty, -rho_i, -rho_j};
+  out.tilt = alpha - 0.5 * (dth_i + dth_j);
+  if (std::abs(trial) < bound) {
+    out.ft = trial, out.stiffness = kt;
+  } else {
+    out.ft = std::copysign(bound, trial), out.slipping = true;
+    out.work = kt > 0 ? bound * (std::abs(trial) - bound) / kt : 0.0;
+  }
+  return out;
 }
 
 }  // namespace lagrain::energies

@@ -24,14 +24,15 @@ namespace lagrain::output {
 namespace {
 
 constexpr char kMagic[8] = {'L', 'G', 'R', 'N', 'C', 'K', 'P', 'T'};
-constexpr std::uint32_t kVersion = 3;  // 1: the unframed payload of earlier versions (refused); 3: the contact pattern
+constexpr std::uint32_t kVersion = 4;  // 1: the unframed payload of earlier versions (refused); 3: the contact pattern;
+                                       // 4: the contact law and friction's history
 
 // What of the model the header records: sizes, then one FNV-1a hash per part, named for messages.
 enum Part { grains, pairs, unknowns, grain_hash, pair_hash, constant_hash, constraint_hash, load_hash,
-            threshold_hash, parts };
+            threshold_hash, contact_hash, parts };
 constexpr const char* kPartNames[parts] = {
     "grain count", "pair count", "unknown count", "grain positions or radii", "pair list",
-    "interaction constants", "constraints", "loads", "failure thresholds"};
+    "interaction constants", "constraints", "loads", "failure thresholds", "contact law or friction"};
 
 struct Header {
   char magic[8];
@@ -67,6 +68,8 @@ std::array<std::uint64_t, parts> fingerprint(const assembly::Model& m) {
   f[threshold_hash] = hash_value(m.stretch_both_signs, io::fnv_offset);
   for (const auto& l : m.limits)
     f[threshold_hash] = hash_value(l.energy, hash_value(l.bend, hash_value(l.slide, hash_value(l.stretch, f[threshold_hash]))));
+  f[contact_hash] = hash_value(m.tangential_stiffness, hash_value(m.friction, hash_value(m.contact_stiffness,
+                             hash_value(m.contact, io::fnv_offset))));
   return f;
 }
 
@@ -96,6 +99,13 @@ void check_fits(const continuation::Checkpoint& c, const assembly::Model& m, std
   if (c.contact_pattern.size() % 2 != 0) fail("a contact pattern of an odd count");
   for (int g : c.contact_pattern)
     if (g < 0 || static_cast<std::size_t>(g) >= m.grains.size()) fail(fmt::format("contact pattern grain {}", g));
+  for (std::size_t k = 0; k < c.friction.contacts.size(); ++k) {
+    const auto& f = c.friction.contacts[k];
+    if (f.i < 0 || f.i >= f.j || static_cast<std::size_t>(f.j) >= m.grains.size() || !std::isfinite(f.ft) ||
+        (k > 0 && (f.i < c.friction.contacts[k - 1].i || (f.i == c.friction.contacts[k - 1].i && f.j <= c.friction.contacts[k - 1].j))))
+      fail(fmt::format("friction contact ({}, {}) out of range, not finite or not in order", f.i, f.j));
+  }
+  if (!c.friction.contacts.empty() && !(m.friction > 0)) fail("friction's history in a model without friction");
   if (c.step < 0 || c.steps < 0 || c.iterations < 0 || c.cutbacks < 0 || c.pinned < 0 || c.refinements < 0)
     fail("a negative count");
   if (!(c.ds > 0) || !std::isfinite(c.ds) || !std::isfinite(c.lambda)) fail("a step or lambda that is not finite");

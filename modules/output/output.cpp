@@ -61,7 +61,7 @@ RunWriter::RunWriter(const fs::path& dir, const assembly::Model& model, const st
   broken_.assign(model.pairs.size(), 0);
   background_.submit([this, scene_text] { write_model(scene_text); });
   path_csv_ = "step,lambda,energy,stretch,bend,slide,reaction,iterations,residual,negative_eigenvalues,event,"
-              "load_displacement,contacts,contact\n";
+              "load_displacement,contacts,contact,dissipated\n";
   broken_csv_ = "pair,step,lambda,criterion\n";
   background_.submit([this, p = path_csv_, b = broken_csv_] {
     io::write_atomic(dir_ / "path.csv", p);
@@ -118,23 +118,34 @@ void RunWriter::add(const continuation::Step& s) {
     io::write_atomic(dir_ / "states" / (step_name(step) + ".csv"), st);
   });
   // Every active contact of this state (the contacts of path.csv): where it acts and the force that
-  // i exerts on j, k (overlap - round-off) along the line of centres from i to j.
+  // i exerts on j, k (overlap - round-off) along the line of centres from i to j, plus friction's
+  // tangential force (then a last column says whether it slips).
   for (int p : s.broken) broken_[p] = 1;
   if (model_.contact)
-    background_.submit([this, step = s.step, u = s.u, broken = broken_] {
+    background_.submit([this, step = s.step, u = s.u, broken = broken_, friction = s.friction] {
       std::vector<char> intact(broken.size());
       for (std::size_t p = 0; p < broken.size(); ++p) intact[p] = !broken[p];
-      std::string c = "i,j,x,y,fx,fy\n";
-      for (const auto& t : assembly::active_contacts(model_, u, intact)) {
-        // The force of a contact lies along the line of centres from i to j: its direction is that line's.
-        const double f = std::hypot(t.fx, t.fy), nx = t.fx / f, ny = t.fy / f;
-        const double at = model_.grains[t.i].radius - 0.5 * t.overlap;  // the middle of the overlap
+      const bool frictional = model_.friction > 0;
+      std::string c = frictional ? "i,j,x,y,fx,fy,slipping\n" : "i,j,x,y,fx,fy\n";
+      for (const auto& t : assembly::active_contacts(model_, u, intact, friction.get())) {
         const double xi = model_.grains[t.i].x + u[3 * t.i], yi = model_.grains[t.i].y + u[3 * t.i + 1];
+        double nx = 0, ny = 0;
+        if (frictional) {  // the line of centres (the force has a tangential part)
+          const double dx = (model_.grains[t.j].x - model_.grains[t.i].x) + (u[3 * t.j] - u[3 * t.i]);
+          const double dy = (model_.grains[t.j].y - model_.grains[t.i].y) + (u[3 * t.j + 1] - u[3 * t.i + 1]);
+          const double L = std::hypot(dx, dy);
+          nx = dx / L, ny = dy / L;
+        } else {  // the force lies along the line of centres: its direction is that line's
+          const double f = std::hypot(t.fx, t.fy);
+          nx = t.fx / f, ny = t.fy / f;
+        }
+        const double at = model_.grains[t.i].radius - 0.5 * t.overlap;  // the middle of the overlap
         fmt::format_to(std::back_inserter(c), "{},{}", t.i, t.j);
         for (const double v : {xi + at * nx, yi + at * ny, t.fx, t.fy}) {
           c += ',';
           append_number(c, v);
         }
+        if (frictional) c += t.slipping ? ",1" : ",0";
         c += '\n';
       }
       io::write_atomic(dir_ / "states" / fmt::format("contacts-{:05d}.csv", step), c);
@@ -148,10 +159,10 @@ void RunWriter::add(const continuation::Step& s) {
                          assembly::pin_cause_name(static_cast<assembly::PinCause>(causes[k])));
       io::write_atomic(dir_ / "states" / fmt::format("pinned-{:05d}.csv", step), p);
     });
-  path_csv_ += fmt::format("{},{},{},{},{},{},{},{},{},{},{},{},{},{}\n", s.step, number(s.lambda), number(s.energy()),
+  path_csv_ += fmt::format("{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}\n", s.step, number(s.lambda), number(s.energy()),
                            number(s.stretch), number(s.bend), number(s.slide), number(s.reaction), s.iterations,
                            number(s.residual), s.negative_eigenvalues, continuation::event_name(s.event),
-                           number(s.load_displacement), s.contacts, number(s.contact));
+                           number(s.load_displacement), s.contacts, number(s.contact), number(s.dissipated()));
   background_.submit([this, p = path_csv_] { io::write_atomic(dir_ / "path.csv", p); });
   if (!s.broken.empty()) {
     for (std::size_t k = 0; k < s.broken.size(); ++k)
@@ -230,6 +241,7 @@ std::vector<PathRow> read_path(const fs::path& path_csv) {
   const auto has = [&](std::string_view name) { return std::find(csv.header.begin(), csv.header.end(), std::string(name)) != csv.header.end(); };
   const std::size_t contacts = has("contacts") && has("contact") ? col("contacts") : SIZE_MAX,
                     contact = contacts != SIZE_MAX ? col("contact") : SIZE_MAX;
+  const std::size_t dissipated = has("dissipated") ? col("dissipated") : SIZE_MAX;
   std::vector<PathRow> rows;
   for (std::size_t r = 0; r < csv.rows.size(); ++r) {
     const auto& c = csv.rows[r];
@@ -240,6 +252,7 @@ std::vector<PathRow> read_path(const fs::path& path_csv) {
       p.reaction = std::stod(c[reaction]), p.iterations = std::stoi(c[iterations]), p.residual = std::stod(c[residual]);
       p.negative_eigenvalues = std::stoi(c[negative]), p.load_displacement = std::stod(c[work]);
       if (contacts < c.size()) p.contacts = std::stoi(c[contacts]), p.contact = std::stod(c[contact]);
+      if (dissipated < c.size()) p.dissipated = std::stod(c[dissipated]);
       for (auto e : {continuation::Event::limit, continuation::Event::bifurcation, continuation::Event::failure})
         if (c[event] == continuation::event_name(e)) p.event = e;
       rows.push_back(p);

@@ -71,6 +71,7 @@ struct PathRow {
   double load_displacement = 0;
   int contacts = 0;       // active contacts (issue 11; 0 in a path.csv without the column)
   double contact = 0;     // contact energy
+  double dissipated = 0;  // frictional work from the path's start (0 in a path.csv without the column)
 };
 // Reads a run's path.csv; throws std::runtime_error naming the file (and line) if it is not one.
 std::vector<PathRow> read_path(const std::filesystem::path& path_csv);
@@ -90,8 +91,11 @@ GrainEnergies grain_energies(const assembly::Model& model, const std::vector<dou
 // ux, uy, energy and its parts) and DIR/vtk/bonds-NNNNN.vtp (a line per pair of model/pairs.csv,
 // then one per active contact, as path.csv counts them, with the pairs not `broken`; cell data the
 // strains stretch, bend, slide, the energy, broken, contact 0/1 and overlap) of one state.
+// With friction (its state at u), the contact cells' energy holds the tangential spring's and three more
+// arrays say each contact's normal force, tangential force (along t = (-n_y, n_x)) and slipping 0/1.
 void write_vtk_step(const std::filesystem::path& dir, const assembly::Model& model, int step, double lambda,
-                    const std::vector<double>& u, const std::vector<std::uint8_t>& broken);
+                    const std::vector<double>& u, const std::vector<std::uint8_t>& broken,
+                    const assembly::FrictionState* friction = nullptr);
 // DIR/vtk/grains.pvd and bonds.pvd: one data set per step (timestep = step).
 void write_vtk_collections(const std::filesystem::path& dir, const std::vector<int>& steps);
 

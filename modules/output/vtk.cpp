@@ -88,7 +88,7 @@ GrainEnergies grain_energies(const assembly::Model& m, const std::vector<double>
 }
 
 void write_vtk_step(const fs::path& dir, const assembly::Model& m, int step, double lambda, const std::vector<double>& u,
-                    const std::vector<std::uint8_t>& broken) {
+                    const std::vector<std::uint8_t>& broken, const assembly::FrictionState* friction) {
   const std::size_t n = m.grains.size(), pairs = m.pairs.size();
   std::vector<double> xyz(3 * n), radius(n), rotation(n), ux(n), uy(n);
   std::vector<std::int64_t> verts(n), lines(2 * pairs);
@@ -112,8 +112,11 @@ void write_vtk_step(const fs::path& dir, const assembly::Model& m, int step, dou
   // cell per active contact (the contacts of path.csv), its energy and overlap, no strains.
   std::vector<char> intact(pairs, 1);
   for (std::size_t p = 0; p < pairs && !broken.empty(); ++p) intact[p] = !broken[p];
-  const auto touching = assembly::active_contacts(m, u, intact);
+  const bool frictional = m.friction > 0;
+  const auto touching = assembly::active_contacts(m, u, intact, frictional ? friction : nullptr);
   const std::size_t ncells = pairs + touching.size();
+  std::vector<double> normal(frictional ? ncells : 0, 0.0), tangential(frictional ? ncells : 0, 0.0);
+  std::vector<std::uint8_t> slipping(frictional ? ncells : 0, 0);
   std::vector<double> stretch(ncells, 0.0), bend(ncells, 0.0), slide(ncells, 0.0), pair_energy(ncells), overlap(ncells, 0.0);
   std::vector<std::uint8_t> is_broken(ncells, 0), contact(ncells, 0);
   lines.resize(2 * ncells);
@@ -129,11 +132,21 @@ void write_vtk_step(const fs::path& dir, const assembly::Model& m, int step, dou
     const std::size_t k = pairs + c;
     pair_energy[k] = touching[c].energy, overlap[k] = touching[c].overlap, contact[k] = 1;
     lines[2 * k] = touching[c].i, lines[2 * k + 1] = touching[c].j;
+    if (!frictional) continue;
+    const double ft = touching[c].ft;
+    pair_energy[k] += 0.5 * ft * ft / m.tangential_stiffness;
+    const double sum = m.grains[touching[c].i].radius + m.grains[touching[c].j].radius;
+    normal[k] = m.contact_stiffness * (touching[c].overlap - energies::contact_round_off * sum);  // the law's
+    tangential[k] = ft, slipping[k] = touching[c].slipping;
   }
   std::string b = poly_data_head(step, lambda, xyz, 0, ncells);
   b += "      <CellData Scalars=\"energy\">\n" + doubles("stretch", stretch) + doubles("bend", bend) +
        doubles("slide", slide) + doubles("energy", pair_energy) + data_array("UInt8", "broken", is_broken) +
-       data_array("UInt8", "contact", contact) + doubles("overlap", overlap) + "      </CellData>\n";
+       data_array("UInt8", "contact", contact) + doubles("overlap", overlap) +
+       (frictional ? doubles("normal_force", normal) + doubles("tangential_force", tangential) +
+                         data_array("UInt8", "slipping", slipping)
+                   : std::string()) +
+       "      </CellData>\n";
   b += cells("Lines", lines, 2) + kTail;
   write_atomic(dir / "vtk" / fmt::format("bonds-{:05d}.vtp", step), b);
 }

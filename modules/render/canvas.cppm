@@ -22,6 +22,7 @@ constexpr Rgb kGrid{225, 225, 225};
 constexpr Rgba kBond{70, 70, 70, 150};
 constexpr Rgba kBrokenBond{215, 25, 25, 230};
 constexpr Rgba kContact{235, 0, 235, 240};  // magenta: apart from viridis, grey bonds and red stubs
+constexpr Rgba kSlipping{255, 140, 0, 250};  // orange: a contact that slips, apart from sticking magenta
 
 // Half-open pixel rectangle in image coordinates (y down).
 struct Box {

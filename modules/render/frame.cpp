@@ -171,8 +171,12 @@ Image Renderer::draw(const Frame& frame, const View& view) {
     bonds.push_back({xi, yi, xi + stub * (xj - xi), yi + stub * (yj - yi), 1.5f * bond_half_width, kBrokenBond});
     bonds.push_back({xj, yj, xj + stub * (xi - xj), yj + stub * (yi - yj), 1.5f * bond_half_width, kBrokenBond});
   }
-  for (const auto& [i, j] : frame.contacts)  // thinner than bonds, drawn over them
-    bonds.push_back({float(frame.x[i]), float(frame.y[i]), float(frame.x[j]), float(frame.y[j]), 0.6f * bond_half_width, kContact});
+  for (std::size_t c = 0; c < frame.contacts.size(); ++c) {  // thinner than bonds, drawn over them
+    const auto [i, j] = frame.contacts[c];
+    const bool slips = c < frame.slipping.size() && frame.slipping[c];
+    bonds.push_back({float(frame.x[i]), float(frame.y[i]), float(frame.x[j]), float(frame.y[j]),
+                     (slips ? 1.0f : 0.6f) * bond_half_width, slips ? kSlipping : kContact});
+  }
 
   const Transform t = gl_transform(map, impl_->height);
   gl.begin();

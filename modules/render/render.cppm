@@ -20,6 +20,7 @@ struct Frame {
   std::vector<std::array<int, 2>> bonds;
   std::vector<std::uint8_t> broken;   // per bond: 1 = broken (drawn differently); may be empty
   std::vector<std::array<int, 2>> contacts;  // touching grains: thin magenta lines between their centres
+  std::vector<std::uint8_t> slipping;  // per contact: 1 = at the Coulomb bound, drawn wider in orange; may be empty
   std::vector<double> value;          // per grain, coloured on the colour map
   std::string caption;                // e.g. "step 12   lambda = 0.35"
 };

@@ -96,7 +96,7 @@ std::vector<Key> make_keys() {
       {"", "interactions", "table", "", "the constants of every pair (eq. 4)", ""},
       {"", "failure", "table", "off", "interactions that break for good when a measure reaches its threshold",
        "at least one threshold"},
-      {"", "contact", "table", "on", "frictionless unilateral contact of grains no intact interaction joins", ""},
+      {"", "contact", "table", "on", "unilateral contact (frictionless unless [contact] friction) of grains no intact interaction joins", ""},
       {"", "constraint", "array of tables", "none", "prescribed components, each value * lambda", ""},
       {"", "load", "array of tables", "none", "external forces and moments, each value * lambda", ""},
       {"", "path", "table", "", "how the equilibrium path is traced", ""},
@@ -160,6 +160,11 @@ std::vector<Key> make_keys() {
        "true, false"},
       {"[contact]", "stiffness", "float", "[interactions] a",
        "k of E_c = (k/2) max(0, r_i + r_j - abs(g_j - g_i) - 1e-12 (r_i + r_j))^2", above(0).text()},
+      {"[contact]", "friction", "float", text(c.friction),
+       "Coulomb coefficient mu: the tangential force at a contact sticks below mu f_n and slips at it (0: frictionless)",
+       at_least(0).text()},
+      {"[contact]", "tangential_stiffness", "float", "[contact] stiffness",
+       "k_t of the tangential spring a sticking contact is (force per unit slip)", above(0).text()},
   };
   // [[constraint]] and [[load]] select their grains alike.
   for (const char* section : {"[[constraint]]", "[[load]]"}) {
@@ -337,6 +342,9 @@ ContactOptions read_contact(const Table& t) {
   ContactOptions c;
   t.read("enabled", c.enabled);
   if (auto v = t.get("stiffness")) c.stiffness = v->number(above(0));
+  if (auto v = t.get("friction")) c.friction = v->number(at_least(0));
+  if (auto v = t.get("tangential_stiffness")) c.tangential_stiffness = v->number(above(0));
+  if (c.friction > 0 && !c.enabled) t.get("friction")->fail("needs contact: [contact] enabled = false has no contacts");
   return c;
 }
 

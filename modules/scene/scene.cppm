@@ -80,6 +80,8 @@ struct FailureOptions {
 struct ContactOptions {
   bool enabled = true;              // on by default: no scene gets interpenetrating grains
   std::optional<double> stiffness;  // k of (k/2) overlap^2; unset: [interactions] a
+  double friction = 0;              // Coulomb coefficient mu; 0: frictionless
+  std::optional<double> tangential_stiffness;  // k_t of the tangential spring; unset: stiffness
 };
 
 enum class SelectKind { bottom, top, left, right, all, ids, box };
