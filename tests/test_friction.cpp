@@ -5,6 +5,7 @@
 #include <algorithm>
 #include <cmath>
 #include <optional>
+#include <random>
 #include <string>
 #include <vector>
 import lagrain.scene;
@@ -291,5 +292,89 @@ TEST_CASE("AGrainOnAClampedGrainSticksBelowCoulombsStaticThresholdAndSlipsAboveI
     for (int it = 0; it < 200; ++it) (g(0.5 * (lo + hi)) > 0 ? lo : hi) = 0.5 * (lo + hi);
     CHECK(s.u[3] == Approx(0.5 * (lo + hi)).margin(1e-10));
     CHECK(s.u[3] > b.stuck_x(0.995 * h_star));
+  }
+}
+
+TEST_CASE("TheFrictionalResidualsJacobianIsKffPlusTheCouplingsAgainstFiniteDifferences") {
+  // Grain 1 free (x, y, turn) between clamped grain 0 below, in contact, and clamped grain 2 bonded
+  // beside it; the increment starts from a state of the 0-1 contact with force f0 where the centre
+  // difference and turns were others. Sticking (f0 small) and slipping (f0 past the bound), either
+  // sign: the Jacobian of the residual along random directions, by central differences, is K_ff v
+  // plus the rank-one couplings (GMRES's operator, linear.cpp).
+  const testing::TempDir dir;
+  auto sc = three_grains(dir, 1, 0.5);
+  sc.constraints.push_back(testing::constrain(SelectKind::ids, {0}, 0.0, 0.0, 0.0));
+  sc.constraints.push_back(testing::constrain(SelectKind::ids, {2}, 0.1, 0.0, 0.0));  // evaluated at lambda = 0
+  const auto m = assembly::build_model(sc);
+  REQUIRE(m.free() == 3);
+  std::vector<double> u(9, 0.0);
+  u[3] = 0.013, u[4] = -0.021, u[5] = 0.004;  // overlap about 0.02: f_n about 0.2, bound 0.1
+  for (const double f0 : {0.03, -0.05, 0.3, -0.3}) {
+    INFO("f0 " << f0);
+    assembly::FrictionState start;
+    start.contacts.push_back({0, 1, f0, 0.0125, 0.9795, 0.0, 0.0038, false});
+    start.u = u;
+    assembly::Assembler as(m);
+    as.set_friction(&start);
+    assembly::Evaluation ev;
+    as.evaluate(u, 0, true, ev);
+    REQUIRE(ev.contacts == 1);
+    CHECK(ev.slipping == (std::abs(f0) > 0.2 ? 1 : 0));
+    const auto& K = as.matrix();
+    std::mt19937 rng(7);
+    std::uniform_real_distribution<double> uni(-1, 1);
+    for (int trial = 0; trial < 5; ++trial) {
+      std::vector<double> v(3);
+      for (double& c : v) c = uni(rng);
+      std::vector<double> Jv(3, 0.0);
+      for (int c = 0; c < K.n; ++c)
+        for (int e = K.colptr[c]; e < K.colptr[c + 1]; ++e) {
+          const int r = K.rowind[e];
+          Jv[r] += K.values[e] * v[c];
+          if (r != c) Jv[c] += K.values[e] * v[r];
+        }
+      for (const auto& cp : as.couplings()) {
+        double w = 0;
+        for (int b = 0; b < 4; ++b)
+          if (cp.cols[b] >= 0) w += cp.v[b] * v[cp.cols[b]];
+        for (int a = 0; a < 6; ++a)
+          if (cp.rows[a] >= 0) Jv[cp.rows[a]] += cp.u[a] * w;
+      }
+      const double h = 1e-7;
+      std::vector<double> up = u, um = u;
+      for (int f = 0; f < 3; ++f) up[m.free_dofs[f]] += h * v[f], um[m.free_dofs[f]] -= h * v[f];
+      assembly::Evaluation ep, em;
+      as.evaluate(up, 0, false, ep);
+      as.evaluate(um, 0, false, em);
+      REQUIRE(ep.slipping == ev.slipping);
+      REQUIRE(em.slipping == ev.slipping);
+      double err = 0, size = 0;
+      for (int f = 0; f < 3; ++f) {
+        const double fd = (ep.residual[f] - em.residual[f]) / (2 * h);
+        err = std::max(err, std::abs(fd - Jv[f]));
+        size = std::max(size, std::abs(fd));
+      }
+      CHECK(err <= 1e-6 * size);
+    }
+  }
+}
+
+TEST_CASE("ARigidMotionOfTwoGrainsInContactSlipsNotAtAllAndKeepsItsTangentialForce") {
+  // energies::friction's slip is objective: the pair turned by phi about any point, each grain turned
+  // by phi too, leaves the trial force f0 as it was (below the bound: it sticks with it).
+  std::mt19937 rng(3);
+  std::uniform_real_distribution<double> uni(-1, 1);
+  for (int trial = 0; trial < 50; ++trial) {
+    const double ri = 0.5 + 0.2 * uni(rng), rj = 0.5 + 0.2 * uni(rng), angle = 3 * uni(rng), phi = 2 * uni(rng);
+    const double L = 0.98 * (ri + rj), dx0 = L * std::cos(angle), dy0 = L * std::sin(angle);
+    const double dx = std::cos(phi) * dx0 - std::sin(phi) * dy0, dy = std::sin(phi) * dx0 + std::cos(phi) * dy0;
+    const double f0 = 0.05 * uni(rng);
+    const auto f = energies::friction(ri, rj, 10, 0.1, dx, dy, dx0, dy0, phi, phi, f0);
+    CHECK_FALSE(f.slipping);
+    CHECK(f.ft == Approx(f0).margin(1e-14));
+    CHECK(f.work == 0.0);
+    // Turning one grain against the other slips: by its lever arm times the turn.
+    const auto g = energies::friction(ri, rj, 10, 1e9, dx, dy, dx0, dy0, phi, phi + 1e-3, f0);
+    CHECK(g.ft == Approx(f0 + 10 * 1e-3 * (L - 0.5 * (ri - rj + L))).epsilon(1e-9));
   }
 }

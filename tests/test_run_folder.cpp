@@ -64,7 +64,7 @@ fs::path write_scene(const std::string& name, const std::string& text) {
 // 0.8 (r_i + r_j), and the inertia by a dense eigen-solve at every `inertia_every`-th state and the last.
 // With `unpinned` (no failure), also the residual column and a tolerance of 1e-11.
 // With friction (mu > 0, k_t its tangential stiffness): each written force's normal part is the law's,
-// its tangential part within Coulomb's bound (some at it: the `slipping` column), the path's contact
+// its tangential part within Coulomb's bound (some at it, some below), the path's contact
 // energy holds the tangential springs' too, `dissipated` never falls; the dense inertia is not checked
 // (K_ff's friction terms are the increment's, which the folder does not hold).
 void recheck(const fs::path& out, double k, int inertia_every, bool unpinned = false, double mu = 0, double kt = 0) {
@@ -199,9 +199,7 @@ void recheck(const fs::path& out, double k, int inertia_every, bool unpinned = f
         const double fn = std::hypot(it->second[0], it->second[1]), ft = (fy * dx - fx * dy) / d;
         REQUIRE(std::abs((fx * dx + fy * dy) / d - fn) <= 1e-8 * fn + 1e-13 * k * (R[i] + R[j]));
         REQUIRE(std::abs(ft) <= mu * fn * (1 + 1e-6) + 1e-13 * k * (R[i] + R[j]));
-        const bool slipping = c.at("slipping") == "1";
-        if (slipping) REQUIRE(std::abs(ft) == Approx(mu * fn).epsilon(1e-8));
-        at_bound += slipping, ++frictional;
+        at_bound += std::abs(ft) >= mu * fn * (1 - 1e-9), ++frictional;
         ec += 0.5 * ft * ft / kt;
       } else if (it != found.end()) {
         const double size = std::hypot(it->second[0], it->second[1]);

@@ -2,6 +2,8 @@ module;
 #include <unistd.h>
 #include <algorithm>
 #include <atomic>
+#include <array>
+#include <cmath>
 #include <cstdint>
 #include <chrono>
 #include <csignal>
@@ -15,6 +17,7 @@ module lagrain.app;
 import lagrain.scene;
 import lagrain.geometry;
 import lagrain.assembly;
+import lagrain.energies;
 import lagrain.linalg;
 import lagrain.continuation;
 import lagrain.io;
@@ -58,6 +61,23 @@ namespace {
 
 // The steps a resumed run already has, as its pictures need them: path.csv and broken.csv rows,
 // the unknowns from states/ (u = x - X: to the last bit, which pictures do not see).
+// The contacts of a written state at Coulomb's bound, for the frames of a resumed run: the tangential
+// part of each written force against mu k (overlap - round-off), to the written digits' round-off.
+std::vector<std::array<int, 2>> slipping_contacts(const assembly::Model& m, const std::vector<double>& u,
+                                                  const io::Csv& contacts) {
+  std::vector<std::array<int, 2>> out;
+  for (const auto& row : contacts.rows) {
+    const int i = std::stoi(row.at(0)), j = std::stoi(row.at(1));
+    const double dx = (m.grains[j].x - m.grains[i].x) + (u[3 * j] - u[3 * i]);
+    const double dy = (m.grains[j].y - m.grains[i].y) + (u[3 * j + 1] - u[3 * i + 1]);
+    const double L = std::hypot(dx, dy), sum = m.grains[i].radius + m.grains[j].radius;
+    const double fn = m.contact_stiffness * (sum - L - energies::contact_round_off * sum);
+    const double ft = (std::stod(row.at(5)) * dx - std::stod(row.at(4)) * dy) / L;
+    if (std::abs(ft) >= m.friction * fn * (1 - 1e-9)) out.push_back({i, j});
+  }
+  return out;
+}
+
 std::vector<Snapshot> written_steps(const fs::path& dir, const assembly::Model& m, bool with_states) {
   std::vector<Snapshot> out;
   for (const output::PathRow& r : output::read_path(dir / "path.csv")) {
@@ -75,9 +95,7 @@ std::vector<Snapshot> written_steps(const fs::path& dir, const assembly::Model& 
       for (std::size_t k = 0; k < m.grains.size(); ++k)
         s.u[3 * k] = st.x[k] - m.grains[k].x, s.u[3 * k + 1] = st.y[k] - m.grains[k].y, s.u[3 * k + 2] = st.rotation[k];
       const fs::path contacts = dir / "states" / fmt::format("contacts-{:05d}.csv", s.step);
-      if (m.friction > 0 && fs::exists(contacts))  // the slipping ones, for the frames
-        for (const auto& row : io::read_csv(contacts).rows)
-          if (row.size() > 6 && row[6] == "1") s.slipping.push_back({std::stoi(row[0]), std::stoi(row[1])});
+      if (m.friction > 0 && fs::exists(contacts)) s.slipping = slipping_contacts(m, s.u, io::read_csv(contacts));
     }
     out.push_back(std::move(s));
   }

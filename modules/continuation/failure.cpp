@@ -144,12 +144,25 @@ bool Tracer::descend(Point& x, int& iterations, std::vector<double>& history) {
     rhs_.resize(ev_.residual.size());
     for (std::size_t f = 0; f < rhs_.size(); ++f) rhs_[f] = -ev_.residual[f];
     solver_->solve(rhs_, du_);
+    add_couplings({&du_});  // friction's slipping contacts: the damped step of the whole Jacobian
     Point y = x;
     for (int f = 0; f < m_.free(); ++f) y.u[m_.free_dofs[f]] += du_[f];
     ++summary_.iterations;
+    // Friction is not conservative: Pi of the increment is not the residual's potential, and its
+    // minimum is not the equilibrium. There the change of Pi is measured by the residual's work along
+    // the step (the trapezoid of r . du, exact to third order for a gradient).
+    const bool frictional = m_.friction > 0 && ev_.contacts > 0;
+    if (frictional) r_start_ = ev_.residual;
+    const auto potential_at = [&](const Point& to) {  // after evaluate(to)
+      if (!frictional) return potential(to);
+      double w = 0;
+      for (int f = 0; f < m_.free(); ++f)
+        w += 0.5 * (r_start_[f] + ev_.residual[f]) * (to.u[m_.free_dofs[f]] - x.u[m_.free_dofs[f]]);
+      return pi + w;
+    };
     // A grain that would pass through another on the way is a step too long, as on the path.
     const bool finite = (!m_.contact || assembly::closest_approach(m_, x.u, y.u) >= assembly::closest_allowed) && evaluate(y);
-    const double pi_y = finite ? potential(y) : INFINITY, rel_y = finite ? ev_.relative_residual() : INFINITY;
+    const double pi_y = finite ? potential_at(y) : INFINITY, rel_y = finite ? ev_.relative_residual() : INFINITY;
     // Near the minimum Pi changes below its own round-off: a smaller residual decides there.
     if (finite && (pi_y < pi || (rel_y < rel && pi_y <= pi + 1e-12 * std::abs(pi)))) {
       x = std::move(y), pi = pi_y, rel = rel_y, mu *= 0.25;
@@ -165,8 +178,8 @@ bool Tracer::descend(Point& x, int& iterations, std::vector<double>& history) {
       Point z = x;
       const double cut = std::min(1.0, t * (1 + 1e-9));
       for (int f = 0; f < m_.free(); ++f) z.u[m_.free_dofs[f]] += cut * du_[f];
-      if (t < 1 && evaluate(z) && potential(z) < pi) {
-        pi = potential(z), rel = ev_.relative_residual(), x = std::move(z);
+      if (t < 1 && evaluate(z) && potential_at(z) < pi) {
+        pi = potential_at(z), rel = ev_.relative_residual(), x = std::move(z);
         signature = asm_->contact_signature();
         ++iterations;
         continue;

@@ -280,6 +280,7 @@ class Tracer {
   const int dir_;
   std::vector<char> active_;  // per pair: not failed
   std::vector<double> weight_, rhs_, du_, mode_;
+  std::vector<double> r_start_;  // descend with friction: the residual where a damped step starts
   double psi2_ = 1, s0_ = 1, arc_ = 0;
   Tangent tangent_;
   int negative_ = 0, step_ = 0;

@@ -119,14 +119,14 @@ void RunWriter::add(const continuation::Step& s) {
   });
   // Every active contact of this state (the contacts of path.csv): where it acts and the force that
   // i exerts on j, k (overlap - round-off) along the line of centres from i to j, plus friction's
-  // tangential force (then a last column says whether it slips).
+  // tangential force.
   for (int p : s.broken) broken_[p] = 1;
   if (model_.contact)
     background_.submit([this, step = s.step, u = s.u, broken = broken_, friction = s.friction] {
       std::vector<char> intact(broken.size());
       for (std::size_t p = 0; p < broken.size(); ++p) intact[p] = !broken[p];
       const bool frictional = model_.friction > 0;
-      std::string c = frictional ? "i,j,x,y,fx,fy,slipping\n" : "i,j,x,y,fx,fy\n";
+      std::string c = "i,j,x,y,fx,fy\n";
       for (const auto& t : assembly::active_contacts(model_, u, intact, friction.get())) {
         const double xi = model_.grains[t.i].x + u[3 * t.i], yi = model_.grains[t.i].y + u[3 * t.i + 1];
         double nx = 0, ny = 0;
@@ -145,7 +145,6 @@ void RunWriter::add(const continuation::Step& s) {
           c += ',';
           append_number(c, v);
         }
-        if (frictional) c += t.slipping ? ",1" : ",0";
         c += '\n';
       }
       io::write_atomic(dir_ / "states" / fmt::format("contacts-{:05d}.csv", step), c);
