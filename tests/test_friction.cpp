@@ -3,6 +3,8 @@
 // here from the step before by a scalar solve of our own, gives; friction = 0 is the frictionless path.
 #include <catch2/catch.hpp>
 #include <algorithm>
+#include <array>
+#include <utility>
 #include <cmath>
 #include <optional>
 #include <random>
@@ -376,5 +378,125 @@ TEST_CASE("ARigidMotionOfTwoGrainsInContactSlipsNotAtAllAndKeepsItsTangentialFor
     // Turning one grain against the other slips: by its lever arm times the turn.
     const auto g = energies::friction(ri, rj, 10, 1e9, dx, dy, dx0, dy0, phi, phi + 1e-3, f0);
     CHECK(g.ft == Approx(f0 + 10 * 1e-3 * (L - 0.5 * (ri - rj + L))).epsilon(1e-9));
+  }
+}
+
+namespace {
+
+// A block of three bonded grains (3, 4, 5) on a clamped row of three (0, 1, 2), each block grain on its
+// own, pressed down by its prescribed y (turns held), pushed along x by a load h each, and held along
+// x by a bond of grain 5 to clamped grain 6 beside it (a loaded piece must be held by its constraints).
+scene::Scene block_on_row(const testing::TempDir& dir, double h) {
+  scene::Scene s = testing::lattice(1, 1);
+  s.grains.lattice = scene::Lattice::file;
+  s.grains.file = dir.write("row.csv", "x,y,radius\n0,0,0.5\n1,0,0.5\n2,0,0.5\n0,1.000000001,0.5\n1,1.000000001,0.5\n"
+                                       "2,1.000000001,0.5\n3,1.000000001,0.5\n");
+  s.grains.contact_tolerance = 0;
+  s.interactions = {20.0, 0.1, 0.5, {}};  // stiff bonds: the load's first predictor stays near the contacts
+  s.contact.stiffness = 10;
+  s.contact.friction = 0.5;
+  s.constraints.push_back(testing::constrain(SelectKind::ids, {0, 1, 2, 6}, 0.0, 0.0, 0.0));
+  s.constraints.push_back(testing::constrain(SelectKind::ids, {3, 4, 5}, std::nullopt, -0.02, 0.0));
+  scene::Load load;
+  load.select.kind = SelectKind::ids;
+  load.select.ids = {3, 4, 5};
+  load.fx = h;
+  s.loads.push_back(load);
+  s.path.method = continuation::Method::newton;
+  s.path.step = 1;
+  s.path.tolerance = 1e-12;
+  s.path.max_iterations = 100;  // one increment
+  return s;
+}
+
+// The block at lambda = 1 in one increment from lambda = 0, solved here: the x of grains 3, 4, 5 where
+// the load, the bonds (the pair law) and each grain's contact with the grain below (normal law, and
+// f_t = k_t L atan(x / y) while within mu f_n, else mu f_n: the increment's slip from the reference)
+// balance. Newton with a difference Jacobian on the three unknowns; `ratio` gets the largest
+// |f_t| / (mu f_n) of the sticking law (above 1: some contact slips).
+struct RowBlock {
+  const assembly::Model& m;
+  double y = 1.000000001 - 0.02, k = 10, kt = 10, mu = 0.5;
+  std::array<double, 3> forces(const std::array<double, 3>& x, double h, double* ratio) const {
+    std::vector<double> u(21, 0.0);
+    for (int g = 3; g < 6; ++g) u[3 * g] = x[g - 3], u[3 * g + 1] = y - 1.000000001;
+    std::array<double, 3> r{h, h, h};
+    for (std::size_t p = 0; p < m.pairs.size(); ++p) {
+      energies::Vec6 g;
+      energies::evaluate(m.geometry[p], m.constants[p], assembly::pair_state(m, p, u), &g, nullptr);
+      for (const auto& [grain, at] : {std::pair{m.pairs[p].i, 0}, std::pair{m.pairs[p].j, 3}})
+        if (grain >= 3 && grain <= 5) r[grain - 3] -= g[at];
+    }
+    if (ratio) *ratio = 0;
+    for (int c = 0; c < 3; ++c) {
+      const double L = std::hypot(x[c], y), fn = k * (1 - L - 1e-12);
+      double ft = kt * L * std::atan(x[c] / y);
+      if (ratio) *ratio = std::max(*ratio, std::abs(ft) / (mu * fn));
+      if (std::abs(ft) >= mu * fn) ft = std::copysign(mu * fn, ft);
+      r[c] += fn * x[c] / L - ft * y / L;
+    }
+    return r;
+  }
+  std::array<double, 3> solve(double h, double* ratio = nullptr) const {
+    std::array<double, 3> x{0, 0, 0};
+    for (int it = 0; it < 100; ++it) {
+      const auto r = forces(x, h, nullptr);
+      double J[3][4];
+      for (int c = 0; c < 3; ++c) {
+        auto xp = x, xm = x;
+        xp[c] += 1e-7, xm[c] -= 1e-7;
+        const auto rp = forces(xp, h, nullptr), rm = forces(xm, h, nullptr);
+        for (int q = 0; q < 3; ++q) J[q][c] = (rp[q] - rm[q]) / 2e-7;
+      }
+      for (int q = 0; q < 3; ++q) J[q][3] = -r[q];
+      for (int c = 0; c < 3; ++c)  // Gauss-Jordan, no pivoting needed (diagonally dominant)
+        for (int q = 0; q < 3; ++q)
+          if (q != c) {
+            const double l = J[q][c] / J[c][c];
+            for (int e = c; e < 4; ++e) J[q][e] -= l * J[c][e];
+          }
+      for (int c = 0; c < 3; ++c) x[c] += J[c][3] / J[c][c];
+    }
+    forces(x, h, ratio);
+    return x;
+  }
+  double threshold() const {  // the load at which the first contact's sticking force reaches mu f_n
+    double lo = 0, hi = 0.5;
+    for (int it = 0; it < 60; ++it) {
+      double ratio = 0;
+      solve(0.5 * (lo + hi), &ratio);
+      (ratio < 1 ? lo : hi) = 0.5 * (lo + hi);
+    }
+    return 0.5 * (lo + hi);
+  }
+};
+
+}  // namespace
+
+TEST_CASE("ABlockOnAClampedRowSticksBelowItsStaticThresholdAndSlipsAboveIt") {
+  const testing::TempDir probe;
+  const auto m0 = assembly::build_model(block_on_row(probe, 0.0));
+  REQUIRE(m0.pairs.size() == 5);  // 0-1, 1-2 below; 3-4, 4-5, 5-6 above: none across
+  const RowBlock b{m0};
+  const double h_star = b.threshold();
+  INFO("threshold " << h_star);
+  REQUIRE(h_star > 0.09);  // mu f_n = 0.1 a grain, plus the anchor's share, less the tilt
+  for (const double factor : {0.995, 1.005}) {
+    INFO("load " << factor << " of the threshold");
+    const testing::TempDir dir;
+    auto sc = block_on_row(dir, factor * h_star);
+    const auto m = assembly::build_model(sc);
+    const auto t = testing::trace_all(m, sc.path);
+    INFO(t.summary.message);
+    REQUIRE(t.summary.ok());
+    REQUIRE(t.steps.size() == 2);  // one increment
+    const auto& s = t.steps.back();
+    const auto x = b.solve(factor * h_star);
+    for (int g = 3; g < 6; ++g) CHECK(s.u[3 * g] == Approx(x[g - 3]).margin(1e-10));
+    REQUIRE(s.friction->contacts.size() == 3);
+    int slipping = 0;
+    for (const auto& c : s.friction->contacts) slipping += c.slipping;
+    if (factor < 1) CHECK(slipping == 0);
+    else CHECK(slipping >= 1);
   }
 }
