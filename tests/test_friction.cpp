@@ -199,6 +199,15 @@ TEST_CASE("FrictionZeroIsTheFrictionlessPathBitForBit") {
 
 namespace {
 
+// The path of a scene of one increment (step 1 to lambda = 1), which must take that one step.
+testing::Traced one_increment(const assembly::Model& m, const scene::Scene& sc) {
+  auto t = testing::trace_all(m, sc.path);
+  INFO(t.summary.message);
+  REQUIRE(t.summary.ok());
+  REQUIRE(t.steps.size() == 2);
+  return t;
+}
+
 // Grain 1 on clamped grain 0, pressed down by its prescribed y (rotation held), bonded to clamped
 // grain 2 beside it (a spring along x: a loaded piece must be held by its constraints, so a block
 // free along x is refused), pushed along x by a load h. In one increment from lambda = 0 it balances
@@ -264,10 +273,7 @@ TEST_CASE("AGrainOnAClampedGrainSticksBelowCoulombsStaticThresholdAndSlipsAboveI
     const testing::TempDir dir;
     auto sc = block(dir, 0.995 * h_star);
     const auto m = assembly::build_model(sc);
-    const auto t = testing::trace_all(m, sc.path);
-    INFO(t.summary.message);
-    REQUIRE(t.summary.ok());
-    REQUIRE(t.steps.size() == 2);  // one increment
+    const auto t = one_increment(m, sc);
     const auto& s = t.steps.back();
     const double x = b.stuck_x(0.995 * h_star);
     CHECK(s.u[3] == Approx(x).margin(1e-10));
@@ -486,10 +492,7 @@ TEST_CASE("ABlockOnAClampedRowSticksBelowItsStaticThresholdAndSlipsAboveIt") {
     const testing::TempDir dir;
     auto sc = block_on_row(dir, factor * h_star);
     const auto m = assembly::build_model(sc);
-    const auto t = testing::trace_all(m, sc.path);
-    INFO(t.summary.message);
-    REQUIRE(t.summary.ok());
-    REQUIRE(t.steps.size() == 2);  // one increment
+    const auto t = one_increment(m, sc);
     const auto& s = t.steps.back();
     const auto x = b.solve(factor * h_star);
     for (int g = 3; g < 6; ++g) CHECK(s.u[3 * g] == Approx(x[g - 3]).margin(1e-10));
