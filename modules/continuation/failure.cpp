@@ -153,18 +153,21 @@ bool Tracer::descend(Point& x, int& iterations, std::vector<double>& history) {
     // the step (the trapezoid of r . du, exact to third order for a gradient).
     const bool frictional = m_.friction > 0 && ev_.contacts > 0;
     if (frictional) r_start_ = ev_.residual;
-    const auto potential_at = [&](const Point& to) {  // after evaluate(to)
-      if (!frictional) return potential(to);
+    const auto change = [&](const Point& to) {  // of Pi from x, after evaluate(to)
+      if (!frictional) return potential(to) - pi;
       double w = 0;
       for (int f = 0; f < m_.free(); ++f)
         w += 0.5 * (r_start_[f] + ev_.residual[f]) * (to.u[m_.free_dofs[f]] - x.u[m_.free_dofs[f]]);
-      return pi + w;
+      return w;
     };
     // A grain that would pass through another on the way is a step too long, as on the path.
     const bool finite = (!m_.contact || assembly::closest_approach(m_, x.u, y.u) >= assembly::closest_allowed) && evaluate(y);
-    const double pi_y = finite ? potential_at(y) : INFINITY, rel_y = finite ? ev_.relative_residual() : INFINITY;
+    // Without friction Pi itself decides; with it the sign of the work (pi + a tiny work is pi).
+    const double dpi = finite ? change(y) : INFINITY, rel_y = finite ? ev_.relative_residual() : INFINITY;
+    const double pi_y = !finite ? INFINITY : frictional ? pi + dpi : potential(y);
+    const bool lower = frictional ? dpi < 0 : pi_y < pi;
     // Near the minimum Pi changes below its own round-off: a smaller residual decides there.
-    if (finite && (pi_y < pi || (rel_y < rel && pi_y <= pi + 1e-12 * std::abs(pi)))) {
+    if (finite && (lower || (rel_y < rel && pi_y <= pi + 1e-12 * std::abs(pi)))) {
       x = std::move(y), pi = pi_y, rel = rel_y, mu *= 0.25;
       signature = asm_->contact_signature();
       ++iterations;
@@ -178,8 +181,8 @@ bool Tracer::descend(Point& x, int& iterations, std::vector<double>& history) {
       Point z = x;
       const double cut = std::min(1.0, t * (1 + 1e-9));
       for (int f = 0; f < m_.free(); ++f) z.u[m_.free_dofs[f]] += cut * du_[f];
-      if (t < 1 && evaluate(z) && potential_at(z) < pi) {
-        pi = potential_at(z), rel = ev_.relative_residual(), x = std::move(z);
+      if (t < 1 && evaluate(z) && change(z) < 0) {
+        pi = frictional ? pi + change(z) : potential(z), rel = ev_.relative_residual(), x = std::move(z);
         signature = asm_->contact_signature();
         ++iterations;
         continue;
