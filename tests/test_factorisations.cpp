@@ -31,8 +31,8 @@ constexpr Baseline baseline[] = {
     {"ring-rollup", 169},
     {"shear-band-hexagonal", 2242},
     {"shear-band", 884},
-    {"shear-band-friction", 5490},  // friction came later: the rule's count, its own 4904 corrector
-                                    // iterations plus 586 states (2026-12-22); it takes 1204
+    {"shear-band-friction", 3312},  // friction came later: the rule's count, its own 2726 corrector
+                                    // iterations plus 586 states (2026-12-22); it takes 1203
     {"shear-heterogeneous", 66},
     {"shear-jammed", 14900},  // linear_solver = "direct" on the jammed packing (issue 28)
     {"shear-hexagonal", 62},

@@ -108,8 +108,13 @@ double bond_x(const assembly::Model& m, double x1, double x2, double y) {
 }  // namespace
 
 TEST_CASE("AGrainPressedOntoAFixedGrainAndPushedSidewaysSticksThenSlipsAsTheLawReplayedStepByStepSays") {
+  // By load control in even steps, and by Riks in the steps it chooses (dr/dlambda holds the
+  // couplings' prescribed columns: without them Riks crept at 1e-6 in lambda a step while slipping).
+  const bool riks = GENERATE(false, true);
+  INFO((riks ? "riks" : "newton"));
   const testing::TempDir dir;
   auto sc = pressed_and_pushed(dir);
+  if (riks) sc.path.method = continuation::Method::riks, sc.path.max_step = 10, sc.path.max_steps = 100;
   const auto m = assembly::build_model(sc);
   REQUIRE(m.pairs.empty());
   const auto t = testing::trace_all(m, sc.path);
@@ -311,8 +316,8 @@ TEST_CASE("TheFrictionalResidualsJacobianIsKffPlusTheCouplingsAgainstFiniteDiffe
   // plus the rank-one couplings (GMRES's operator, linear.cpp).
   const testing::TempDir dir;
   auto sc = three_grains(dir, 1, 0.5);
-  sc.constraints.push_back(testing::constrain(SelectKind::ids, {0}, 0.0, 0.0, 0.0));
-  sc.constraints.push_back(testing::constrain(SelectKind::ids, {2}, 0.1, 0.0, 0.0));  // evaluated at lambda = 0
+  sc.constraints.push_back(testing::constrain(SelectKind::ids, {0}, 0.05, -0.03, 0.02));  // prescribed motion into the contact
+  sc.constraints.push_back(testing::constrain(SelectKind::ids, {2}, 0.1, 0.0, 0.0));
   const auto m = assembly::build_model(sc);
   REQUIRE(m.free() == 3);
   std::vector<double> u(9, 0.0);
@@ -326,6 +331,19 @@ TEST_CASE("TheFrictionalResidualsJacobianIsKffPlusTheCouplingsAgainstFiniteDiffe
     as.set_friction(&start);
     assembly::Evaluation ev;
     as.evaluate(u, 0, true, ev);
+    {  // dr/dlambda: the residual's change as the prescribed motion moves, by central differences
+      const double h = 1e-7;
+      std::vector<double> up = u, um = u;
+      assembly::apply_prescribed(m, h, up);
+      assembly::apply_prescribed(m, -h, um);
+      assembly::Evaluation ep, em;
+      as.evaluate(up, h, false, ep);
+      as.evaluate(um, -h, false, em);
+      REQUIRE(ep.slipping == ev.slipping);
+      REQUIRE(em.slipping == ev.slipping);
+      for (int f = 0; f < 3; ++f)
+        CHECK(ev.dr_dlambda[f] == Approx((ep.residual[f] - em.residual[f]) / (2 * h)).epsilon(1e-6).margin(1e-9));
+    }
     REQUIRE(ev.contacts == 1);
     CHECK(ev.slipping == (std::abs(f0) > 0.2 ? 1 : 0));
     const auto& K = as.matrix();

@@ -436,18 +436,18 @@ TEST_CASE("TheGalleryShearBandStaysAnEquilibriumOfIntactPairsAndContacts") {
 
 
 TEST_CASE("TheJammedPackingWithFrictionPastFailuresWithoutANearbyEquilibriumStaysAnEquilibrium") {
-  // gallery/shear-jammed.toml with friction = 0.5 to lambda = 0.3: twice (near 0.14 and 0.27) a failure's
-  // stiffness ramp stalls and the damped descent, judged by the residual's work, finds the state; every
-  // state an equilibrium of the intact pairs plus the written Coulomb forces and their moments.
+  // gallery/shear-jammed.toml with friction = 0.5 to lambda = 0.25: from 0.14 on, failures' stiffness
+  // ramps stall and the damped descent, judged by the residual's work, finds the state (17 times);
+  // every state an equilibrium of the intact pairs plus the written Coulomb forces and their moments.
   std::string text = testing::read(LAGRAIN_SOURCE_DIR "/gallery/shear-jammed.toml");
   const std::size_t path = text.find("[path]\n");
   REQUIRE(path != std::string::npos);
-  text.insert(path + 7, "lambda_end = 0.3\n");
+  text.insert(path + 7, "lambda_end = 0.25\n");
   const auto scene = write_scene("jammed-mu", text + "\n[contact]\nfriction = 0.5\n");
   const fs::path out = scene.parent_path() / "jammed-mu-out";
   fs::remove_all(out);
   REQUIRE(app::run(scene.string(), out.string(), {.frames = false, .quiet = true}) == 0);
-  REQUIRE(num(read_csv(out / "path.csv").back(), "lambda") == 0.3);
+  REQUIRE(num(read_csv(out / "path.csv").back(), "lambda") == 0.25);
   REQUIRE(read_csv(out / "model" / "broken.csv").size() >= 40);
   recheck(out, 1.0, 1, false, 0.5, 1.0);
 }

@@ -332,9 +332,17 @@ void Assembler::add_contacts(const std::vector<double>& u, bool want_matrix, Eva
         cn.slipping = t.slipping;
         ct.u = {-t.ft * nx / L, -t.ft * ny / L, t.ft * nx / L, t.ft * ny / L, 0, 0};
         ct.v = {-t.a[2], -t.a[3], t.a[2], t.a[3]};
-        ct.slipping = false;
+        ct.slipping = t.slipping;  // a slipping force is the bound: f_t / L is not small there
         couplings_.push_back(cn);
         couplings_.push_back(ct);
+        // dr/dlambda gets their prescribed columns times ubar, as K_fp ubar does K's (Riks needs it).
+        if (want_matrix)
+          for (const Coupling* c : {&cn, &ct}) {
+            double w = 0;
+            for (int b = 0; b < 4; ++b) w += c->v[b] * ubar_full_[dof[b]];
+            if (w != 0)
+              for (int a = 0; a < 6; ++a) kfp_ubar_[dof[a]] += c->u[a] * w;
+          }
       }
       if (t.stiffness > 0) {
         sticks_.back() = 1;

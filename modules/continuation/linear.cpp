@@ -26,60 +26,75 @@ const char* refactor_name(Refactor r) {
 // The Newton update on the current factorisation: K du = -r, and for Riks du += dl v with
 // K v = -dr/dlambda and dl keeping the update in the hyperplane normal to the plane.
 // Friction's slipping contacts make the residual's Jacobian J = K_ff + U V^T (Assembler::couplings):
-// each x = K_ff^-1 y given becomes J^-1 y = x - Z (I + V^T Z)^-1 V^T x with Z = K_ff^-1 U, one solve per
-// slipping contact, so that Newton converges as fast across slip as across stick.
+// each x = K_ff^-1 y given becomes J^-1 y = x - Z (I + V^T Z)^-1 V^T x with Z = K_ff^-1 U, two solves per
+// slipping contact, so that Newton converges as fast across slip as across stick. Z and the LU of
+// I + V^T Z serve every x of one factorisation and one evaluation (the tangent's refinement sweeps).
 void Tracer::add_couplings(const std::vector<std::vector<double>*>& xs) {
-  std::vector<assembly::Assembler::Coupling> cs;
-  for (const auto& c : asm_->couplings())
-    if (c.slipping) cs.push_back(c);
-  if (cs.empty()) return;
-  const int m = static_cast<int>(cs.size()), nf = m_.free();
-  std::vector<char> held(nf, 1);  // pinned rows are not in the system
-  for (int f : asm_->pinned()) held[f] = 0;
-  std::vector<std::vector<double>> Z(m);
-  std::vector<double> col(nf);
-  for (int c = 0; c < m; ++c) {
-    std::fill(col.begin(), col.end(), 0.0);
-    for (int a = 0; a < 6; ++a)
-      if (cs[c].rows[a] >= 0 && held[cs[c].rows[a]]) col[cs[c].rows[a]] += cs[c].u[a];
-    solver_->solve(col, Z[c]);
-  }
-  const auto vdot = [&](int r, const std::vector<double>& z) {
-    double sum = 0;
-    for (int b = 0; b < 4; ++b)
-      if (cs[r].cols[b] >= 0 && held[cs[r].cols[b]]) sum += cs[r].v[b] * z[cs[r].cols[b]];
-    return sum;
-  };
-  std::vector<double> C(static_cast<std::size_t>(m) * m);
-  for (int r = 0; r < m; ++r)
-    for (int c = 0; c < m; ++c) C[r * m + c] = (r == c ? 1.0 : 0.0) + vdot(r, Z[c]);
-  std::vector<int> perm(m);  // LU with partial pivoting, once for every right-hand side
-  for (int k = 0; k < m; ++k) {
-    int p = k;
-    for (int r = k + 1; r < m; ++r)
-      if (std::abs(C[r * m + k]) > std::abs(C[p * m + k])) p = r;
-    perm[k] = p;
-    if (p != k)
-      for (int c = 0; c < m; ++c) std::swap(C[k * m + c], C[p * m + c]);
-    if (C[k * m + k] == 0) return;  // singular: leave K_ff's update
-    for (int r = k + 1; r < m; ++r) {
-      const double l = C[r * m + k] /= C[k * m + k];
-      for (int c = k + 1; c < m; ++c) C[r * m + c] -= l * C[k * m + c];
+  auto& w = woodbury_;
+  if (w.factor != factor_count_ || w.evaluation != evaluations_) {
+    w.factor = factor_count_, w.evaluation = evaluations_;
+    w.cs.clear();
+    for (const auto& c : asm_->couplings())
+      if (c.slipping) w.cs.push_back(c);
+    const int m = static_cast<int>(w.cs.size()), nf = m_.free();
+    w.held.assign(nf, 1);  // pinned rows are not in the system
+    for (int f : asm_->pinned()) w.held[f] = 0;
+    w.Z.assign(m, {});
+    std::vector<double> col(nf);
+    for (int c = 0; c < m; ++c) {
+      std::fill(col.begin(), col.end(), 0.0);
+      for (int a = 0; a < 6; ++a)
+        if (w.cs[c].rows[a] >= 0 && w.held[w.cs[c].rows[a]]) col[w.cs[c].rows[a]] += w.cs[c].u[a];
+      solver_->solve(col, w.Z[c]);
+    }
+    w.C.assign(static_cast<std::size_t>(m) * m, 0.0);
+    for (int r = 0; r < m; ++r)
+      for (int c = 0; c < m; ++c) w.C[r * m + c] = (r == c ? 1.0 : 0.0) + w.vdot(r, w.Z[c]);
+    w.perm.assign(m, 0);  // LU with partial pivoting, once for every right-hand side
+    w.regular = true;
+    for (int k = 0; k < m && w.regular; ++k) {
+      int p = k;
+      for (int r = k + 1; r < m; ++r)
+        if (std::abs(w.C[r * m + k]) > std::abs(w.C[p * m + k])) p = r;
+      w.perm[k] = p;
+      if (p != k)
+        for (int c = 0; c < m; ++c) std::swap(w.C[k * m + c], w.C[p * m + c]);
+      if (w.C[k * m + k] == 0) w.regular = false;  // singular: K_ff's update is left as it is
+      for (int r = k + 1; r < m && w.regular; ++r) {
+        const double l = w.C[r * m + k] /= w.C[k * m + k];
+        for (int c = k + 1; c < m; ++c) w.C[r * m + c] -= l * w.C[k * m + c];
+      }
     }
   }
+  const int m = static_cast<int>(w.cs.size()), nf = m_.free();
+  if (m == 0 || !w.regular) return;
   for (std::vector<double>* x : xs) {
     std::vector<double> y(m);
-    for (int r = 0; r < m; ++r) y[r] = vdot(r, *x);
+    for (int r = 0; r < m; ++r) y[r] = w.vdot(r, *x);
     for (int k = 0; k < m; ++k) {
-      std::swap(y[k], y[perm[k]]);
-      for (int r = k + 1; r < m; ++r) y[r] -= C[r * m + k] * y[k];
+      std::swap(y[k], y[w.perm[k]]);
+      for (int r = k + 1; r < m; ++r) y[r] -= w.C[r * m + k] * y[k];
     }
     for (int k = m - 1; k >= 0; --k) {
-      for (int c = k + 1; c < m; ++c) y[k] -= C[k * m + c] * y[c];
-      y[k] /= C[k * m + k];
+      for (int c = k + 1; c < m; ++c) y[k] -= w.C[k * m + c] * y[c];
+      y[k] /= w.C[k * m + k];
     }
     for (int c = 0; c < m; ++c)
-      for (int f = 0; f < nf; ++f) (*x)[f] -= Z[c][f] * y[c];
+      for (int f = 0; f < nf; ++f) (*x)[f] -= w.Z[c][f] * y[c];
+  }
+}
+
+void Tracer::multiply_couplings(const std::vector<double>& in, std::vector<double>& out) const {
+  const auto& cs = asm_->couplings();
+  if (cs.empty()) return;
+  std::vector<char> held(m_.free(), 1);  // pinned rows are not in the system
+  for (int f : asm_->pinned()) held[f] = 0;
+  for (const auto& c : cs) {
+    double w = 0;
+    for (int b = 0; b < 4; ++b)
+      if (c.cols[b] >= 0 && held[c.cols[b]]) w += c.v[b] * in[c.cols[b]];
+    for (int a = 0; a < 6; ++a)
+      if (c.rows[a] >= 0 && held[c.rows[a]]) out[c.rows[a]] += c.u[a] * w;
   }
 }
 
@@ -134,19 +149,10 @@ bool Tracer::krylov_update(const Tangent* plane, double rel, double& dl) {
     }
     const double d = plane ? psi2_ * plane->lambda : 0;
     // y = [K, dr/dlambda; (W t_u)^T, psi^2 t_lambda] x (Riks), or K x.
-    const auto& cs = asm_->couplings();  // friction's slipping contacts: J = K + U V^T (add_couplings)
-    std::vector<char> held(cs.empty() ? 0 : nf, 1);
-    for (int f : cs.empty() ? std::vector<int>{} : asm_->pinned()) held[f] = 0;
     const linalg::Operator A = [&](const std::vector<double>& in, std::vector<double>& out) {
       out.resize(n);
       K.multiply(in.data(), out.data());
-      for (const auto& c : cs) {
-        double w = 0;
-        for (int b = 0; b < 4; ++b)
-          if (c.cols[b] >= 0 && held[c.cols[b]]) w += c.v[b] * in[c.cols[b]];
-        for (int a = 0; a < 6; ++a)
-          if (c.rows[a] >= 0 && held[c.rows[a]]) out[c.rows[a]] += c.u[a] * w;
-      }
+      multiply_couplings(in, out);  // friction: J = K + U V^T
       if (!plane) return;
       double c = d * in[nf];
       for (int f = 0; f < nf; ++f) out[f] += rl[f] * in[nf], c += weight_[f] * plane->u[f] * in[f];

@@ -36,6 +36,8 @@ bool Tracer::bordered_solve(linalg::SparseSolver& solver, const std::vector<doub
   const bool exact = &solver == solver_.get();
   if (exact && evaluations_ == factor_evaluation_)  // at the factor's own state: the next corrector's border
     border_ = v, border_factor_ = factor_count_;
+  // Friction: the tangent of the Jacobian K_ff + U V^T (a slipping grain's K_ff alone lets it slide).
+  if (exact) add_couplings({&v});
   const double den = wdot(c, v) + d;
   if (!std::isfinite(den) || den == 0) return false;
   z = v;  // block elimination: z = v / den, zl = 1 / den
@@ -45,6 +47,7 @@ bool Tracer::bordered_solve(linalg::SparseSolver& solver, const std::vector<doub
   bool converged = false;
   for (int sweep = 0;; ++sweep) {
     K.multiply(z.data(), Kz.data());
+    if (exact) multiply_couplings(z, Kz);
     double size = 0, miss = 0;
     for (int f = 0; f < nf; ++f) {
       rhs[f] = -(Kz[f] + rl[f] * zl);
@@ -58,6 +61,7 @@ bool Tracer::bordered_solve(linalg::SparseSolver& solver, const std::vector<doub
     }
     if (sweep == sweeps) break;
     solver.solve(rhs, y);  // the correction by the same block elimination
+    if (exact) add_couplings({&y});
     const double dzl = (re - wdot(c, y)) / den;
     for (int f = 0; f < nf; ++f) z[f] += y[f] + dzl * v[f];
     zl += dzl;

@@ -215,6 +215,8 @@ class Tracer {
   bool newton_update(const Tangent* plane, double rel, double& dl);
   void direct_update(const Tangent* plane, double& dl);
   void add_couplings(const std::vector<std::vector<double>*>& xs);
+  // out += U V^T in (friction's couplings, on the free unknowns): K_ff's product made the Jacobian's.
+  void multiply_couplings(const std::vector<double>& in, std::vector<double>& out) const;
   bool krylov_update(const Tangent* plane, double rel, double& dl);
   Refactor stale_reason(linalg::KrylovStatus status) const;
 
@@ -281,6 +283,23 @@ class Tracer {
   std::vector<char> active_;  // per pair: not failed
   std::vector<double> weight_, rhs_, du_, mode_;
   std::vector<double> r_start_;  // descend with friction: the residual where a damped step starts
+  // add_couplings: Z = K^-1 U and the LU of I + V^T Z of the slipping couplings, for one factorisation
+  // (number `factor`) at one evaluation.
+  struct Woodbury {
+    long factor = -1, evaluation = -1;
+    std::vector<assembly::Assembler::Coupling> cs;
+    std::vector<char> held;
+    std::vector<std::vector<double>> Z;
+    std::vector<double> C;
+    std::vector<int> perm;
+    bool regular = true;
+    double vdot(int r, const std::vector<double>& z) const {
+      double sum = 0;
+      for (int b = 0; b < 4; ++b)
+        if (cs[r].cols[b] >= 0 && held[cs[r].cols[b]]) sum += cs[r].v[b] * z[cs[r].cols[b]];
+      return sum;
+    }
+  } woodbury_;
   double psi2_ = 1, s0_ = 1, arc_ = 0;
   Tangent tangent_;
   int negative_ = 0, step_ = 0;
