@@ -36,6 +36,7 @@ void Tracer::add_couplings(const std::vector<std::vector<double>*>& xs) {
     w.cs.clear();
     for (const auto& c : asm_->couplings())
       if (c.slipping) w.cs.push_back(c);
+    if (w.cs.size() > woodbury_limit) w.cs.clear();  // m solves and an m^3 LU: K_ff's update alone then
     const int m = static_cast<int>(w.cs.size()), nf = m_.free();
     w.held.assign(nf, 1);  // pinned rows are not in the system
     for (int f : asm_->pinned()) w.held[f] = 0;

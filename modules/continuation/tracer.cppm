@@ -79,6 +79,10 @@ inline constexpr int descent_iterations = 400;
 // A step across a kink of contact whose inertia or lambda direction changed is halved down to this
 // (relative to `step`) before the change is taken for the kink's rather than a critical point's.
 inline constexpr double kink_resolution = 1e-3;
+// Friction: Sherman-Morrison-Woodbury adds at most this many rank-one terms (two per slipping contact)
+// to a direct update or a tangent; beyond, their solves and dense LU would cost more than the
+// iterations they save, and GMRES (linear_solver = "krylov") applies them all anyway.
+inline constexpr std::size_t woodbury_limit = 256;
 // Branch switching: the first step is halved at most this many times until it leaves the known branch.
 inline constexpr int switch_tries = 5;
 
