@@ -90,7 +90,9 @@ struct Contact {
   int i = 0, j = 0;
   double overlap = 0, energy = 0;
   double fx = 0, fy = 0;  // the force i exerts on j: minus the law's gradient on g_j, plus friction's
-  double ft = 0;          // friction: the tangential part, along t = (-n_y, n_x), n from g_i to g_j
+  double nx = 0, ny = 0;  // n: the line of centres from g_i to g_j, unit
+  double fn = 0;          // the normal law's force, k (overlap - round-off)
+  double ft = 0;          // friction: the tangential part, along t = (-n_y, n_x)
   bool slipping = false;  // friction: at the Coulomb bound
 };
 

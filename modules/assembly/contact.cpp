@@ -75,7 +75,10 @@ std::vector<Contact> active_contacts(const Model& m, const std::vector<double>& 
     const auto d = difference(m, i, j, u);
     energies::Vec4 g;
     const auto e = energies::contact(m.grains[i].radius, m.grains[j].radius, m.contact_stiffness, d[0], d[1], &g, nullptr);
-    if (e.active()) out.push_back({i, j, e.overlap, e.energy, -g[2], -g[3]});
+    if (!e.active()) continue;
+    const double L = std::hypot(d[0], d[1]), sum = m.grains[i].radius + m.grains[j].radius;
+    out.push_back({i, j, e.overlap, e.energy, -g[2], -g[3], d[0] / L, d[1] / L,
+                   m.contact_stiffness * (e.overlap - energies::contact_round_off * sum)});
   }
   return out;
 }
@@ -266,10 +269,8 @@ std::vector<Contact> active_contacts(const Model& m, const std::vector<double>& 
   if (!friction) return out;
   for (auto& c : out)
     if (const Friction* f = started(friction, c.i, c.j)) {
-      const auto d = difference(m, c.i, c.j, u);
-      const double L = std::hypot(d[0], d[1]);
       c.ft = f->ft, c.slipping = f->slipping;
-      c.fx += f->ft * (-d[1] / L), c.fy += f->ft * (d[0] / L);
+      c.fx += f->ft * -c.ny, c.fy += f->ft * c.nx;
     }
   return out;
 }

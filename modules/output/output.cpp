@@ -129,16 +129,9 @@ void RunWriter::add(const continuation::Step& s) {
       std::string c = "i,j,x,y,fx,fy\n";
       for (const auto& t : assembly::active_contacts(model_, u, intact, friction.get())) {
         const double xi = model_.grains[t.i].x + u[3 * t.i], yi = model_.grains[t.i].y + u[3 * t.i + 1];
-        double nx = 0, ny = 0;
-        if (frictional) {  // the line of centres (the force has a tangential part)
-          const double dx = (model_.grains[t.j].x - model_.grains[t.i].x) + (u[3 * t.j] - u[3 * t.i]);
-          const double dy = (model_.grains[t.j].y - model_.grains[t.i].y) + (u[3 * t.j + 1] - u[3 * t.i + 1]);
-          const double L = std::hypot(dx, dy);
-          nx = dx / L, ny = dy / L;
-        } else {  // the force lies along the line of centres: its direction is that line's
-          const double f = std::hypot(t.fx, t.fy);
-          nx = t.fx / f, ny = t.fy / f;
-        }
+        // Without friction the force lies along the line of centres: its direction is that line's.
+        const double f = std::hypot(t.fx, t.fy);
+        const double nx = frictional ? t.nx : t.fx / f, ny = frictional ? t.ny : t.fy / f;
         const double at = model_.grains[t.i].radius - 0.5 * t.overlap;  // the middle of the overlap
         fmt::format_to(std::back_inserter(c), "{},{}", t.i, t.j);
         for (const double v : {xi + at * nx, yi + at * ny, t.fx, t.fy}) {

@@ -135,9 +135,7 @@ void write_vtk_step(const fs::path& dir, const assembly::Model& m, int step, dou
     if (!frictional) continue;
     const double ft = touching[c].ft;
     pair_energy[k] += 0.5 * ft * ft / m.tangential_stiffness;
-    const double sum = m.grains[touching[c].i].radius + m.grains[touching[c].j].radius;
-    normal[k] = m.contact_stiffness * (touching[c].overlap - energies::contact_round_off * sum);  // the law's
-    tangential[k] = ft, slipping[k] = touching[c].slipping;
+    normal[k] = touching[c].fn, tangential[k] = ft, slipping[k] = touching[c].slipping;
   }
   std::string b = poly_data_head(step, lambda, xyz, 0, ncells);
   b += "      <CellData Scalars=\"energy\">\n" + doubles("stretch", stretch) + doubles("bend", bend) +
