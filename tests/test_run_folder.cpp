@@ -10,6 +10,7 @@
 #include <filesystem>
 #include <fstream>
 #include <map>
+#include <numeric>
 #include <set>
 #include <sstream>
 #include <string>
@@ -158,6 +159,16 @@ void recheck(const fs::path& out, double k, int inertia_every, bool unpinned = f
         for (int c = 0; c < 6 && inertia; ++c) K[dof[r]][dof[c]] += H[r * 6 + c];
       }
     }
+    // Pieces of the pairs not yet failed; a loose one has no prescribed component (these scenes clamp whole
+    // grains): its contacts hold from a gap of energies::contact_hold on, with stiffness k n n^T and no force.
+    std::vector<int> piece(n);
+    std::iota(piece.begin(), piece.end(), 0);
+    const auto root = [&](int g) { while (piece[g] != g) g = piece[g] = piece[piece[g]]; return g; };
+    for (std::size_t q = 0; q < pairs.size(); ++q)
+      if (gone[q] > step) piece[root(std::stoi(pairs[q].at("i")))] = root(std::stoi(pairs[q].at("j")));
+    std::vector<char> held_piece(n, 0);
+    for (int d = 0; d < 3 * n; ++d)
+      if (prescribed[d]) held_piece[root(d / 3)] = 1;
     std::vector<double> written = force;  // the pair forces plus the contact forces of contacts-NNNNN.csv
     std::map<std::pair<int, int>, std::array<double, 2>> found;  // (i, j) -> the contact's gradient on g_j
     double closest = INFINITY;
@@ -169,7 +180,16 @@ void recheck(const fs::path& out, double k, int inertia_every, bool unpinned = f
         energies::Mat4 H;
         const auto e = energies::contact(R[i], R[j], k, x[j] - x[i], y[j] - y[i], &gr, &H);
         grazing += std::abs(e.overlap - energies::contact_round_off * (R[i] + R[j])) <= 1e-13 * (R[i] + R[j]);
-        if (!e.active()) continue;
+        if (!e.active()) {
+          if (inertia && e.holding && !(held_piece[root(i)] && held_piece[root(j)])) {
+            const double L = std::hypot(x[j] - x[i], y[j] - y[i]);
+            const double nv[4] = {-(x[j] - x[i]) / L, -(y[j] - y[i]) / L, (x[j] - x[i]) / L, (y[j] - y[i]) / L};
+            const int dof[4] = {3 * i, 3 * i + 1, 3 * j, 3 * j + 1};
+            for (int r = 0; r < 4; ++r)
+              for (int c = 0; c < 4; ++c) K[dof[r]][dof[c]] += k * nv[r] * nv[c];
+          }
+          continue;
+        }
         ++contacts;
         ec += e.energy;
         found[{i, j}] = {gr[2], gr[3]};  // minus the force i exerts on j

@@ -245,3 +245,45 @@ TEST_CASE("AChainWhoseMiddleGrainLosesBothBondsIsHeldByContactAloneAsTheSeriesLa
   }
   CHECK(after >= 5);
 }
+
+TEST_CASE("ARowOfLooseGrainsPushedByOneMovesAheadOfItTouchingAtZeroForce") {
+  // Grain 0 (prescribed) moves 1 along a row of four loose grains 0.105 apart (all radius 0.5, no
+  // bonds). Grain k is reached when lambda = 0.105 k and from then on touches the one behind it at zero
+  // force, nothing resisting: x_k = lambda + k. The contact of a zero-force rest sits at the law's
+  // threshold to Newton's tolerance, on either side of it: holding from a gap of contact_hold on, it
+  // neither flickers nor pins and releases the grain at every iteration (docs/model.md, "Zero modes").
+  const testing::TempDir dir;
+  auto sc = packing(dir, "0,0,0.5\n1.105,0,0.5\n2.21,0,0.5\n3.315,0,0.5\n4.42,0,0.5\n");
+  sc.constraints.push_back(testing::constrain(SelectKind::ids, {0}, 1.0, 0.0, 0.0));
+  for (const auto method : {scene::Method::riks, scene::Method::newton}) {
+    INFO("method " << (method == scene::Method::riks ? "riks" : "newton"));
+    sc.path.method = method;
+    const auto m = assembly::build_model(sc);
+    REQUIRE(m.pairs.empty());
+    const auto t = traced(m, sc, 0.02);
+    int iterations = 0, reached = 0;
+    for (const auto& s : t.steps) {
+      INFO("step " << s.step << " lambda " << s.lambda);
+      iterations += s.iterations;
+      CHECK(testing::check_state(m, s.u, s.lambda).relative_residual <= 1e-10);
+      for (int k = 1; k <= 4; ++k) {
+        CHECK(s.u[3 * k + 1] == 0.0);  // nothing moves it across the row, or turns it
+        CHECK(s.u[3 * k + 2] == 0.0);
+        CHECK(pins(s, k, 1));
+        CHECK(pins(s, k, 2));
+        if (s.lambda < 0.105 * k - 1e-9) {  // not reached: where it was, pinned
+          CHECK(s.u[3 * k] == 0.0);
+          CHECK(pins(s, k, 0));
+        } else {  // touching the grain behind at zero force: held along the row, not pinned
+          CHECK(std::abs(1.105 * k + s.u[3 * k] - (s.lambda + k)) <= 1e-8);
+          CHECK_FALSE(pins(s, k, 0));
+          reached += k == 4;
+        }
+      }
+      CHECK(s.negative_eigenvalues == dense_inertia(m, s));
+    }
+    CHECK(reached >= 10);
+    // Each step a Newton solve or two of a linear problem, not a corrector cycling through contact sets.
+    CHECK(iterations <= 4 * static_cast<int>(t.steps.size()));
+  }
+}

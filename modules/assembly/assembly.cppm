@@ -156,6 +156,9 @@ class ZeroModes {
   void find(const Model& model, const std::vector<double>& u, const std::vector<std::array<int, 2>>& contacts,
             const std::vector<char>& strict = {}, const std::vector<char>& sticks = {});
   int piece(int grain) const { return cluster_[grain]; }
+  // Per grain: whether its piece is one the prescribed components alone do not hold (a rattler, a
+  // grain or cluster cut loose by failures), whose contacts hold from energies::contact_hold on.
+  const std::vector<char>& loose_grains(const Model& model) { clusters(model); return loose_grain_; }
   const std::vector<int>& dofs() const { return dofs_; }  // unknowns, ascending
   const std::vector<PinCause>& causes() const { return causes_; }
  private:
@@ -164,6 +167,7 @@ class ZeroModes {
   std::vector<int> cluster_;                 // per grain: its piece (the smallest id in it)
   std::vector<std::vector<int>> members_;    // per piece root: its grains
   std::vector<int> loose_;                   // pieces not held by their prescribed components alone
+  std::vector<char> loose_grain_;            // per grain: in one of loose_
   std::vector<std::array<double, 2>> centroid_;
   std::vector<int> dofs_;
   std::vector<PinCause> causes_;
@@ -251,7 +255,8 @@ class Assembler {
   int patterns_ = 0;
   // Zero modes (zero_modes.cpp): the active contacts of the last evaluation, the pins found there.
   ZeroModes zero_;
-  std::vector<std::array<int, 2>> active_;
+  std::vector<std::array<int, 2>> active_;   // with those that hold without force (energies::contact_hold)
+  std::vector<std::array<int, 2>> holding_;  // those of active_ that hold without force
   std::vector<int> pinned_;
   std::vector<char> is_pinned_;          // per free unknown
   std::vector<double> pin_stiffness_;    // per free unknown: the pinned row's diagonal

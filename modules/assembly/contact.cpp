@@ -46,6 +46,13 @@ std::array<double, 2> difference(const Model& m, int i, int j, const std::vector
           (m.grains[j].y - m.grains[i].y) + (u[3 * j + 1] - u[3 * i + 1])};
 }
 
+// k n n^T on (x_i, y_i, x_j, y_j), n along d: the stiffness of a contact that holds without force.
+void hold_stiffness(double k, const std::array<double, 2>& d, energies::Mat4& H) {
+  const double L = std::hypot(d[0], d[1]), n[4] = {-d[0] / L, -d[1] / L, d[0] / L, d[1] / L};
+  for (int a = 0; a < 4; ++a)
+    for (int b = 0; b < 4; ++b) H[a * 4 + b] = k * n[a] * n[b];
+}
+
 // a . v on a contact's unknowns (x_i, y_i, x_j, y_j, th_i, th_j), v on all unknowns.
 double tangent_dot(const std::array<double, 6>& a, int i, int j, const std::vector<double>& v) {
   return a[0] * v[3 * i] + a[1] * v[3 * i + 1] + a[2] * v[3 * j] + a[3] * v[3 * j + 1] + a[4] * v[3 * i + 2] +
@@ -286,18 +293,33 @@ void Assembler::add_contacts(const std::vector<double>& u, bool want_matrix, Eva
   couplings_.clear();
   const bool frictional = m.friction > 0;
   friction_now_.contacts.clear();
+  holding_.clear();
   energies::Vec4 g;
   energies::Mat4 H;
+  const std::vector<char>* loose = nullptr;  // found when first needed: most contacts are not in the band
   for (const auto& c : candidates_) {  // serial, in (i, j) order: few, and the sum order is fixed
     const int i = c[0], j = c[1];
     const auto d = difference(m, i, j, u);
     const auto e = energies::contact(m.grains[i].radius, m.grains[j].radius, m.contact_stiffness, d[0], d[1], &g,
                                      want_matrix ? &H : nullptr);
-    if (!e.active()) continue;
+    const int dof[6] = {3 * i, 3 * i + 1, 3 * j, 3 * j + 1, 3 * i + 2, 3 * j + 2};
+    if (!e.active()) {
+      // A loose piece's contact within contact_hold of touching holds it without force (energies::contact_hold).
+      if (!e.holding) continue;
+      if (!loose) loose = &zero_.loose_grains(m);
+      if (!((*loose)[i] || (*loose)[j])) continue;
+      active_.push_back({i, j});
+      sticks_.push_back(0);
+      holding_.push_back({i, j});
+      if (want_matrix) {
+        hold_stiffness(m.contact_stiffness, d, H);
+        scatter(dof, 4, H.data());
+      }
+      continue;
+    }
     out.contact += e.energy;
     ++out.contacts;
     active_.push_back({i, j});
-    const int dof[6] = {3 * i, 3 * i + 1, 3 * j, 3 * j + 1, 3 * i + 2, 3 * j + 2};
     for (int a = 0; a < 4; ++a) force_[dof[a]] += g[a];
     if (want_matrix) scatter(dof, 4, H.data());
     sticks_.push_back(0);
@@ -371,6 +393,11 @@ double Assembler::contact_curvature(const std::vector<double>& u, const std::vec
     sum += energies::contact_curvature(m.grains[i].radius, m.grains[j].radius, m.contact_stiffness, d[0], d[1],
                                        {v[3 * i], v[3 * i + 1], v[3 * j], v[3 * j + 1]});
   }
+  for (const auto& [i, j] : holding_) {  // holding without force: k (n . w)^2
+    const auto d = difference(m, i, j, u);
+    const double w = (d[0] * (v[3 * j] - v[3 * i]) + d[1] * (v[3 * j + 1] - v[3 * i + 1])) / std::hypot(d[0], d[1]);
+    sum += m.contact_stiffness * w * w;
+  }
   for (const auto& r : tangent_rows_) {  // sticking friction: k_t (a . v)^2, at the last evaluate
     const double w = tangent_dot(r.a, r.i, r.j, v);
     sum += r.stiffness * w * w;
@@ -387,6 +414,12 @@ void Assembler::add_contact_apply(const std::vector<double>& u, const std::vecto
     energies::contact_apply(m.grains[i].radius, m.grains[j].radius, m.contact_stiffness, d[0], d[1],
                             {v[3 * i], v[3 * i + 1], v[3 * j], v[3 * j + 1]}, h);
     sum[3 * i] += h[0], sum[3 * i + 1] += h[1], sum[3 * j] += h[2], sum[3 * j + 1] += h[3];
+  }
+  for (const auto& [i, j] : holding_) {  // holding without force: k (n . w) n
+    const auto d = difference(m, i, j, u);
+    const double L = std::hypot(d[0], d[1]), nx = d[0] / L, ny = d[1] / L;
+    const double w = m.contact_stiffness * (nx * (v[3 * j] - v[3 * i]) + ny * (v[3 * j + 1] - v[3 * i + 1]));
+    sum[3 * i] -= w * nx, sum[3 * i + 1] -= w * ny, sum[3 * j] += w * nx, sum[3 * j + 1] += w * ny;
   }
   for (const auto& r : tangent_rows_) {  // sticking friction: k_t (a . v) a, at the last evaluate
     const double w = r.stiffness * tangent_dot(r.a, r.i, r.j, v);

@@ -76,6 +76,9 @@ void ZeroModes::clusters(const Model& m) {
       for (int c = 0; c < 3; ++c) has_free |= m.free_index[3 * k + c] >= 0;
     if (has_free && prescribed_rank(m, r, nullptr) < 3) loose_.push_back(r);
   }
+  loose_grain_.assign(n, 0);
+  for (int r : loose_)
+    for (int k : members_[r]) loose_grain_[k] = 1;
 }
 
 // Rows of grain k's components for the rigid motion (tx, ty, theta) of its piece about the centroid c,

@@ -219,6 +219,7 @@ void Tracer::keep(Solved& s) {
   s.contact = ev_.contact, s.contacts = ev_.contacts;  // issue 11
   s.reaction = ev_.reaction;
   s.residual = ev_.relative_residual();
+  s.reference = ev_.reference_norm;
   s.pinned = asm_->pinned_dofs();
   s.signature = asm_->contact_signature();
   s.pin_causes.clear();

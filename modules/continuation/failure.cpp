@@ -134,7 +134,10 @@ bool Tracer::descend(Point& x, int& iterations, std::vector<double>& history) {
   double pi = potential(x), rel = ev_.relative_residual();
   std::uint64_t signature = asm_->contact_signature();
   double mu = 1e-2 * scaled_diagonal(asm_->matrix(), weight_) / asm_->matrix().n;
-  for (int it = 0; it < descent_iterations; ++it) {
+  // A snap can carry a piece far, across many contacts: the budget renews while Pi keeps falling.
+  double mark = pi;
+  for (int it = 0, last = 0; it - last < descent_iterations && it < descent_limit; ++it) {
+    if (pi < mark - descent_progress * std::abs(mark)) mark = pi, last = it;
     history.push_back(rel);
     if (rel <= o_.tolerance) return true;
     if (factorize(shifted(asm_->matrix(), mu, weight_), Refactor::descent, true) != linalg::FactorStatus::positive_definite) {

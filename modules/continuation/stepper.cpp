@@ -166,7 +166,11 @@ bool Tracer::same_branch(const Solved& a, const Solved& b) const {
   const double Ga = a.reaction - a.load_displacement, Gb = b.reaction - b.load_displacement;
   const double dl = b.x.lambda - a.x.lambda;
   const double mismatch = std::abs((Pb - Pa) - 0.5 * (Ga + Gb) * dl);
-  return mismatch <= energy_mismatch * 0.5 * (std::abs(Ga) + std::abs(Gb)) * std::abs(dl) +
+  // The reactions are known to the residual's tolerance (grains pushed at zero force leave only that).
+  double ubar = 0;
+  for (double v : m_.ubar) ubar += v * v;
+  const double known = o_.tolerance * std::max(a.reference, b.reference) * std::sqrt(ubar) * std::abs(dl);
+  return mismatch <= energy_mismatch * 0.5 * (std::abs(Ga) + std::abs(Gb)) * std::abs(dl) + known +
                          1e-12 * (std::abs(Pa) + std::abs(Pb));  // plus the energies' round-off
 }
 

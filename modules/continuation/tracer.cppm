@@ -74,8 +74,11 @@ inline constexpr int descent_halvings = 6;
 inline constexpr double snap_kick = 0.1;
 // Bisections of the shift that finds an unstable state's negative mode (each one factorisation).
 inline constexpr int shift_bisections = 12;
-// A descent's iterations at most.
+// A descent gives up after this many iterations without progress,
 inline constexpr int descent_iterations = 400;
+// ... counted from the last iteration that lowered Pi by descent_progress of itself; at most descent_limit in all.
+inline constexpr double descent_progress = 0.01;
+inline constexpr int descent_limit = 4000;
 // A step across a kink of contact whose inertia or lambda direction changed is halved down to this
 // (relative to `step`) before the change is taken for the kink's rather than a critical point's.
 inline constexpr double kink_resolution = 1e-3;
@@ -129,6 +132,7 @@ struct Solved {
   bool singular = false;    // K_ff singular to working precision
   bool landed = false;      // lambda == lambda_end exactly
   double stretch = 0, bend = 0, slide = 0, reaction = 0, residual = 0;
+  double reference = 0;     // the residual's reference force (Evaluation::reference_norm)
   double contact = 0;       // contact energy (issue 11)
   int contacts = 0;         // active contacts (issue 11)
   int slipping = 0;         // friction: contacts at the Coulomb bound

@@ -16,11 +16,18 @@ using Mat4 = std::array<double, 16>;  // row-major, symmetric
 // law acts on the overlap beyond it, so that force and energy stay continuous where contact begins.
 inline constexpr double contact_round_off = 1e-12;
 
+// A grain of a piece that its constraints do not hold, in equilibrium against contacts alone, often
+// rests on one at zero force: Newton leaves that overlap within its own tolerance of e, on either side.
+// Such a contact holds from a gap of contact_hold (r_i + r_j) on (assembly: stiffness k n n^T without
+// force, and a row of the zero modes), so that its piece is not pinned and released at every iteration.
+inline constexpr double contact_hold = 1e-8;
+
 // Overlap delta = r_i + r_j - |d|; in contact (active) when delta > e = contact_round_off (r_i + r_j),
 // then energy (k/2) (delta - e)^2.
 struct ContactEnergy {
   double overlap = 0, energy = 0;
   bool touching = false;  // the overlap is beyond round-off: the law acts
+  bool holding = false;   // apart by less than contact_hold (r_i + r_j), or touching: see contact_hold
   bool active() const { return touching; }
 };
 
@@ -34,6 +41,7 @@ inline ContactEnergy contact(double ri, double rj, double k, double dx, double d
   if (hessian) hessian->fill(0.0);
   // Apart, touching within round-off, or coincident centres (no direction).
   const double beyond = out.overlap - contact_round_off * (ri + rj);
+  out.holding = out.overlap > -contact_hold * (ri + rj) && L > 0;
   if (!(beyond > 0) || !(L > 0)) return out;
   out.touching = true;
   out.energy = 0.5 * k * beyond * beyond;
