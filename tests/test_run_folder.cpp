@@ -7,6 +7,7 @@
 #include <cstdint>
 #include <cstdio>
 #include <cstring>
+#include <cstdlib>
 #include <filesystem>
 #include <fstream>
 #include <map>
@@ -457,7 +458,7 @@ TEST_CASE("TheGalleryShearBandStaysAnEquilibriumOfIntactPairsAndContacts") {
 
 TEST_CASE("TheJammedPackingWithFrictionPastFailuresWithoutANearbyEquilibriumStaysAnEquilibrium") {
   // gallery/shear-jammed.toml with friction = 0.5 to lambda = 0.25: from 0.14 on, failures' stiffness
-  // ramps stall and the damped descent, judged by the residual's work, finds the state (17 times);
+  // ramps stall and the damped descent, judged by the residual's work, finds the state each time;
   // every state an equilibrium of the intact pairs plus the written Coulomb forces and their moments.
   std::string text = testing::read(LAGRAIN_SOURCE_DIR "/gallery/shear-jammed.toml");
   const std::size_t path = text.find("[path]\n");
@@ -607,4 +608,17 @@ TEST_CASE("ABallisticDepositionWithRattlersShearedThroughFailureReachesTheEndAnd
   REQUIRE(num(path.back(), "lambda") == 1.0);
   REQUIRE(read_csv(out / "model" / "broken.csv").size() >= 3);  // trees of bonds rooted on the floor: few cross-links to fail
   recheck(out, 1.0, 20);
+}
+
+TEST_CASE("RunFoldersNamedInLAGRAIN_RECHECKAreEquilibriaOfTheModelTheyDescribe", "[.recheck]") {
+  // Not part of the suite: `LAGRAIN_RECHECK=DIR1:DIR2 build/lagrain_tests "[.recheck]"` applies the
+  // re-check above (contact stiffness 1, dense inertia at every 25th state and the last) to run folders
+  // of one's own, such as those `tools/survey-packings` writes (docs/model.md, Snaps).
+  const char* dirs = std::getenv("LAGRAIN_RECHECK");
+  REQUIRE(dirs != nullptr);
+  std::stringstream list(dirs);
+  for (std::string d; std::getline(list, d, ':');) {
+    INFO("run folder " << d);
+    recheck(d, 1.0, 25);
+  }
 }
