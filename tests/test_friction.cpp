@@ -13,6 +13,7 @@
 import lagrain.scene;
 import lagrain.energies;
 import lagrain.assembly;
+import lagrain.linalg;
 import lagrain.continuation;
 import lagrain.continuation.options;
 import lagrain.testing;
@@ -346,7 +347,10 @@ TEST_CASE("TheFrictionalResidualsJacobianIsKffPlusTheCouplingsAgainstFiniteDiffe
     }
     REQUIRE(ev.contacts == 1);
     CHECK(ev.slipping == (std::abs(f0) > 0.2 ? 1 : 0));
-    const auto& K = as.matrix();
+    // Copies: the evaluations at u +- h v below replace the assembler's couplings (and would shift
+    // those of the next direction by h).
+    const linalg::SymmetricMatrix K = as.matrix();
+    const auto couplings = as.couplings();
     std::mt19937 rng(7);
     std::uniform_real_distribution<double> uni(-1, 1);
     for (int trial = 0; trial < 5; ++trial) {
@@ -359,7 +363,7 @@ TEST_CASE("TheFrictionalResidualsJacobianIsKffPlusTheCouplingsAgainstFiniteDiffe
           Jv[r] += K.values[e] * v[c];
           if (r != c) Jv[c] += K.values[e] * v[r];
         }
-      for (const auto& cp : as.couplings()) {
+      for (const auto& cp : couplings) {
         double w = 0;
         for (int b = 0; b < 4; ++b)
           if (cp.cols[b] >= 0) w += cp.v[b] * v[cp.cols[b]];
@@ -380,7 +384,7 @@ TEST_CASE("TheFrictionalResidualsJacobianIsKffPlusTheCouplingsAgainstFiniteDiffe
         err = std::max(err, std::abs(fd - Jv[f]));
         size = std::max(size, std::abs(fd));
       }
-      CHECK(err <= 1e-6 * size);
+      CHECK(err <= 1e-7 * size);  // the differences' round-off: about eps |r| / h = 1e-8 of the size
     }
   }
 }
