@@ -219,6 +219,7 @@ class Assembler {
   // why; their rows and columns of K_ff are those of a spring of the pairs' stiffness, their residual
   // and dr/dlambda zero. pin_version() changes whenever the set does.
   const std::vector<int>& pinned() const { return pinned_; }
+  const std::vector<char>& pinned_mask() const { return is_pinned_; }  // per free unknown: 1 if pinned
   const std::vector<PinCause>& pin_causes() const { return zero_.causes(); }
   const std::vector<int>& pinned_dofs() const { return zero_.dofs(); }
   int pin_version() const { return pin_version_; }
@@ -319,4 +320,15 @@ void set_prescribed(Model& model, std::vector<int> dofs, std::vector<double> uba
 // is held where it is without stressing it.
 void freeze(Model& model, const std::vector<int>& dofs, const std::vector<double>& u);
 
+}  // namespace lagrain::assembly
+
+// Within the module (contact.cpp, moves.cpp): the contact search on current centres.
+namespace lagrain::assembly {
+// Grain pairs with |c_j - c_i| <= (r_i + r_j + 2 grow)(1 + reach) at the centres c = G + u (i, j and the
+// index of the pair joining them or -1), without the intact pairs (`intact`, per pair; empty: all).
+// False when a centre is not finite or two coincide.
+bool near_pairs(const Model& m, const std::vector<double>& u, double grow, double reach,
+                std::vector<std::array<int, 3>>& out, const std::vector<char>& intact);
+// The centre difference g_j - g_i as (G_j - G_i) + (u_j - u_i), as for pairs (round-off).
+std::array<double, 2> difference(const Model& m, int i, int j, const std::vector<double>& u);
 }  // namespace lagrain::assembly

@@ -88,14 +88,13 @@ void Tracer::add_couplings(const std::vector<std::vector<double>*>& xs) {
 void Tracer::multiply_couplings(const std::vector<double>& in, std::vector<double>& out) const {
   const auto& cs = asm_->couplings();
   if (cs.empty()) return;
-  std::vector<char> held(m_.free(), 1);  // pinned rows are not in the system
-  for (int f : asm_->pinned()) held[f] = 0;
+  const auto& pinned = asm_->pinned_mask();  // pinned rows are not in the system
   for (const auto& c : cs) {
     double w = 0;
     for (int b = 0; b < 4; ++b)
-      if (c.cols[b] >= 0 && held[c.cols[b]]) w += c.v[b] * in[c.cols[b]];
+      if (c.cols[b] >= 0 && !pinned[c.cols[b]]) w += c.v[b] * in[c.cols[b]];
     for (int a = 0; a < 6; ++a)
-      if (c.rows[a] >= 0 && held[c.rows[a]]) out[c.rows[a]] += c.u[a] * w;
+      if (c.rows[a] >= 0 && !pinned[c.rows[a]]) out[c.rows[a]] += c.u[a] * w;
   }
 }
 
