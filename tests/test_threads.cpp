@@ -3,6 +3,11 @@
 #include <catch2/catch.hpp>
 
 #include <dlfcn.h>
+#include <signal.h>
+#include <sys/wait.h>
+#include <unistd.h>
+#include <chrono>
+#include <thread>
 #include <cstdlib>
 #include <filesystem>
 #include <string>
@@ -77,6 +82,39 @@ TEST_CASE("ThreadCountFollowsTheCoresAvailable") {
   CHECK(many.given == cores + 3);
   CHECK(many.used == cores);
   CHECK(linalg::threads().used == cores);
+  linalg::use_threads(0);
+}
+
+TEST_CASE("ALargePhaseRunsOnTheCoresNoOtherTaskHolds") {
+  // Beside as many busy processes as cores, a factorisation or a parallel assembly starts on one
+  // thread (a team larger than the free cores waits at every join for a descheduled thread); a count
+  // given is kept whatever the load.
+  if (std::getenv("OMP_NUM_THREADS")) {
+    WARN("OMP_NUM_THREADS is set: the count is given, nothing follows the load");
+    return;
+  }
+  const int cores = linalg::available_cores();
+  linalg::use_threads(0);
+  const int quiet = linalg::phase_threads();
+  CHECK(quiet >= 1);
+  CHECK(quiet <= cores);
+  std::vector<pid_t> busy;
+  for (int k = 0; k < cores; ++k)
+    if (const pid_t pid = fork(); pid == 0) {
+      for (volatile unsigned long spin = 0;; spin = spin + 1) {
+      }
+    } else if (pid > 0) {
+      busy.push_back(pid);
+    }
+  REQUIRE(static_cast<int>(busy.size()) == cores);
+  std::this_thread::sleep_for(std::chrono::milliseconds(200));
+  const int loaded = linalg::phase_threads();
+  linalg::use_threads(cores);
+  const int given = linalg::phase_threads();
+  for (pid_t pid : busy) kill(pid, SIGKILL);
+  for (pid_t pid : busy) waitpid(pid, nullptr, 0);
+  CHECK(loaded == 1);
+  CHECK(given == cores);
   linalg::use_threads(0);
 }
 

@@ -49,8 +49,10 @@ int main(int argc, char** argv) {
   bench->add_option("--sizes", bench_options.sides, "square membranes of these side lengths (default 10 100 316)");
   bench->add_option("--repeats", bench_options.repeats, "iterations timed per size (median reported)");
   bench->add_flag("--step", bench_options.step, "time one whole Riks step instead (e.g. --sizes 1000 for 10^6 grains)");
-  bench->add_flag("--load", bench_options.load, "time one static state quiet and beside two busy loops instead "
-                  "(default sizes 100 316, 3 repeats)");
+  bench->add_flag("--load", bench_options.load, "time one static state, `lagrain run` as a whole process, quiet and "
+                  "beside two busy Python loops instead (default sizes 100 316, 3 repeats a round)");
+  bench->add_option("--rounds", bench_options.rounds, "with --load: rounds, a median ratio each (default 1)")
+      ->check(CLI::Range(1, 1000));
   bench->add_flag("--factorizations", bench_options.factorizations, "time and memory per MPI rank of one factorisation "
                   "by CHOLMOD (rank 0), MUMPS on rank 0 alone and MUMPS on every rank (default sizes 316 1000, 3 repeats; "
                   "under mpirun -n N)");

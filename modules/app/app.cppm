@@ -38,6 +38,7 @@ struct BenchOptions {
   bool step = false;           // time one whole Riks step instead of one Newton iteration
   int threads = 0;             // --threads; 0: the cores available
   bool load = false;           // --load: one static state quiet and beside two busy loops instead
+  int rounds = 1;              // --load: rounds of `repeats` interleaved quiet and loaded runs, a ratio each
   bool factorizations = false; // --factorizations: CHOLMOD and MUMPS on 1 and on every MPI rank, time and memory per rank
   bool jammed = false;         // --jammed: the jammed generator at `counts` grains, and one step of its packing
   std::vector<int> counts;     // default 1000, 10000, 100000
@@ -181,6 +182,7 @@ struct ProcessResult {
   double seconds = 0;
   double started_epoch = 0;  // system clock at the fork, seconds since 1970 (for a peer's own timestamps)
 };
+// argv[0] found on PATH; threads > 0 sets every thread count the child could read, 0 leaves them.
 ProcessResult run_process(const std::vector<std::string>& argv, const std::filesystem::path& log, int threads);
 // A state file (grain,x,y,rotation) of `model` measured under our exact model at lambda against a
 // reference state: displacement error max_k |g_k - g_k^ref| / max_k |g_k^ref - G_k|, rotation error

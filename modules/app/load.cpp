@@ -1,8 +1,10 @@
 // lagrain.app, `bench --load`: is a run fair under load? One static state of a sheared membrane
-// timed quiet and beside two CPU-bound processes that the benchmark starts and stops itself,
-// interleaved (quiet, loaded, quiet, ...) so that the machine's own load drifts into both alike.
+// (load control, one step to lambda 0.5, tolerance 1e-9, no frames), `lagrain run` as a whole process,
+// timed quiet and beside two CPU-bound processes (`python3 -c "while True: pass"`, started a second
+// before), interleaved (quiet, loaded, quiet, ...) so that the machine's own load drifts into both alike.
 module;
 #include <signal.h>
+#include <sys/prctl.h>
 #include <sys/wait.h>
 #include <unistd.h>
 #include <algorithm>
@@ -10,32 +12,40 @@ module;
 #include <cmath>
 #include <cstdio>
 #include <cstdlib>
+#include <filesystem>
+#include <fstream>
 #include <string>
+#include <thread>
 #include <utility>
 #include <vector>
+#include <fmt/format.h>
 module lagrain.app;
 import lagrain.io;
-import lagrain.scene;
-import lagrain.assembly;
-import lagrain.continuation;
 import lagrain.linalg;
+
+namespace fs = std::filesystem;
 
 namespace lagrain::app {
 
 namespace {
 
-// Two busy loops, one process each (as two other jobs on the machine would be).
+// Two busy loops, one process each (as two other jobs on the machine would be): Python's, as the
+// issue measured them; a loop of our own where python3 cannot start.
 struct BusyLoops {
   std::vector<pid_t> pids;
   explicit BusyLoops(int count) {
+    const pid_t parent = getpid();
     for (int k = 0; k < count; ++k) {
       const pid_t pid = fork();
       if (pid == 0) {
+        if (prctl(PR_SET_PDEATHSIG, SIGKILL) != 0 || getppid() != parent) _exit(127);
+        execlp("python3", "python3", "-c", "while True: pass", static_cast<char*>(nullptr));
         for (volatile unsigned long spin = 0;; spin = spin + 1) {
         }
       }
       if (pid > 0) pids.push_back(pid);
     }
+    std::this_thread::sleep_for(std::chrono::seconds(1));  // running before the timed run starts
   }
   ~BusyLoops() {
     for (pid_t pid : pids) kill(pid, SIGKILL);
@@ -45,60 +55,66 @@ struct BusyLoops {
   BusyLoops& operator=(const BusyLoops&) = delete;
 };
 
-// One static state as `lagrain run` computes it: the model built and one Riks step to lambda = 0.5.
-double static_state(int side) {
-  const auto t0 = std::chrono::steady_clock::now();
-  const auto model = assembly::build_model(sheared(side));
-  scene::PathOptions p;
-  p.lambda_end = 0.5;
-  p.step = 0.5;
-  p.max_steps = 1;
-  const auto summary = continuation::trace(model, p, nullptr);
-  if (!summary.ok()) std::fprintf(stderr, "lagrain: bench --load: %s\n", summary.message.c_str());
-  return std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
-}
-
-// The reference: a single-threaded loop of plain arithmetic, timed the same way. Its loaded / quiet
-// ratio is the fair share the scheduler gives one thread beside the busy loops at that moment.
-double serial_loop() {
-  const auto t0 = std::chrono::steady_clock::now();
-  volatile double x = 1;
-  for (long k = 0; k < 200000000; ++k) x = x * 0.9999999 + 1e-7;
-  return std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
-}
-
-// Median quiet and loaded seconds of `work`, interleaved.
-std::pair<double, double> quiet_and_loaded(int repeats, const auto& work) {
-  work();  // warm-up: page faults and the runtimes' threads, as every later run finds them
-  std::vector<double> quiet, loaded;
-  for (int r = 0; r < repeats; ++r) {
-    quiet.push_back(work());
-    const BusyLoops busy(2);
-    loaded.push_back(work());
-  }
-  return {io::median(quiet), io::median(loaded)};
+// The scene of one static state: a side x side square membrane, bottom clamped, top sheared.
+std::string static_scene(int side) {
+  return fmt::format("title = \"bench --load: {0} x {0}\"\n[grains]\nnx = {0}\nny = {0}\n"
+                     "[[constraint]]\nselect = \"bottom\"\nux = 0.0\nuy = 0.0\nrotation = 0.0\n"
+                     "[[constraint]]\nselect = \"top\"\nux = {1}\nuy = 0.0\nrotation = 0.0\n"
+                     "[path]\nmethod = \"newton\"\nlambda_end = 0.5\nstep = 0.5\nmax_steps = 1\ntolerance = 1e-9\n"
+                     "[render]\nframes = false\n",
+                     side, 0.1 * side);
 }
 
 }  // namespace
 
 int bench_load(const BenchOptions& o, const linalg::Threads& threads) {
   const std::vector<int> sides = o.sides.empty() ? std::vector<int>{100, 316} : o.sides;
-  const int repeats = std::max(o.repeats, 1);
+  const int repeats = std::max(o.repeats, 1), rounds = std::max(o.rounds, 1);
+  std::error_code ec;
+  const fs::path self = fs::read_symlink("/proc/self/exe", ec);
+  char name[] = "/tmp/lagrain-load-XXXXXX";
+  if (ec || !mkdtemp(name)) {
+    std::fprintf(stderr, "lagrain: bench --load: cannot find this program or make a folder under /tmp\n");
+    return 1;
+  }
+  const fs::path dir = name;
   double load[3] = {NAN, NAN, NAN};
   getloadavg(load, 3);
-  std::printf("One static state (sheared square membrane, lambda 0.5 in one Riks step), quiet and beside two busy\n"
-              "loops, interleaved, median of %d; %d threads (%d cores available); load average %.2f at the start\n",
-              repeats, threads.used, threads.available, load[0]);
-  std::printf("%-24s %10s %10s %14s\n", "", "quiet s", "loaded s", "loaded / quiet");
-  const auto line = [](const std::string& what, std::pair<double, double> t) {
-    std::printf("%-24s %10.3f %10.3f %14.2f\n", what.c_str(), t.first, t.second, t.second / t.first);
-    std::fflush(stdout);
-  };
-  line("single-thread loop", quiet_and_loaded(repeats, serial_loop));
-  for (int side : sides)
-    line(std::to_string(side * side) + " grains", quiet_and_loaded(repeats, [side] { return static_state(side); }));
-  std::printf("(the loop's ratio is the fair share of one thread beside the busy loops on this machine now)\n");
-  return 0;
+  std::printf("One static state (square membrane sheared, load control, one step to lambda 0.5, tolerance 1e-9, no\n"
+              "frames), `lagrain run` as a whole process, quiet and beside two `python3 -c \"while True: pass\"`\n"
+              "started a second before; interleaved, median of %d each per round; threads as a run chooses them\n"
+              "(%d cores available); load average %.2f at the start\n",
+              repeats, threads.available, load[0]);
+  std::printf("%-14s %6s %10s %10s %14s\n", "", "round", "quiet s", "loaded s", "loaded / quiet");
+  int status = 0;
+  for (int side : sides) {
+    const fs::path scene = dir / fmt::format("static-{}.toml", side), out = dir / fmt::format("run-{}", side);
+    std::ofstream(scene) << static_scene(side);
+    const auto once = [&] {
+      const auto r = run_process({self.string(), "run", scene.string(), "--out", out.string(), "--no-frames"},
+                                 dir / "log.txt", 0);
+      if (r.status != 0) status = 1;
+      return r.seconds;
+    };
+    once();  // warm-up: the page cache and the libraries, as every later run finds them
+    double worst = 0;
+    for (int r = 1; r <= rounds; ++r) {
+      std::vector<double> quiet, loaded;
+      for (int k = 0; k < repeats; ++k) {
+        quiet.push_back(once());
+        const BusyLoops busy(2);
+        loaded.push_back(once());
+      }
+      const double q = io::median(quiet), l = io::median(loaded);
+      worst = std::max(worst, l / q);
+      std::printf("%-14s %6d %10.3f %10.3f %14.2f\n", fmt::format("{} grains", side * side).c_str(), r, q, l, l / q);
+      std::fflush(stdout);
+    }
+    std::printf("%-14s %6s %10s %10s %14.2f  (the worst round)\n", "", "", "", "", worst);
+  }
+  if (status != 0) std::fprintf(stderr, "lagrain: bench --load: a run failed (its log: %s)\n", (dir / "log.txt").c_str());
+  else fs::remove_all(dir, ec);
+  return status;
 }
 
 }  // namespace lagrain::app

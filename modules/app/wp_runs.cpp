@@ -26,12 +26,13 @@ namespace fs = std::filesystem;
 namespace lagrain::app {
 
 ProcessResult run_process(const std::vector<std::string>& args, const fs::path& log, int threads) {
-  // Every thread count a child could read, set to ours (OpenMP of YADE, BLAS of numpy).
+  // Every thread count a child could read, set to ours (OpenMP of YADE, BLAS of numpy); 0: as they are.
   const std::string t = std::to_string(threads);
-  std::vector<std::string> env{"OMP_NUM_THREADS=" + t, "OPENBLAS_NUM_THREADS=" + t, "MKL_NUM_THREADS=" + t};
+  std::vector<std::string> env;
+  if (threads > 0) env = {"OMP_NUM_THREADS=" + t, "OPENBLAS_NUM_THREADS=" + t, "MKL_NUM_THREADS=" + t};
   for (char** e = environ; *e; ++e)
-    if (std::strncmp(*e, "OMP_NUM_THREADS=", 16) && std::strncmp(*e, "OPENBLAS_NUM_THREADS=", 21) &&
-        std::strncmp(*e, "MKL_NUM_THREADS=", 16))
+    if (threads == 0 || (std::strncmp(*e, "OMP_NUM_THREADS=", 16) && std::strncmp(*e, "OPENBLAS_NUM_THREADS=", 21) &&
+                         std::strncmp(*e, "MKL_NUM_THREADS=", 16)))
       env.emplace_back(*e);
   std::vector<char*> envp, argv;
   for (auto& e : env) envp.push_back(e.data());

@@ -188,9 +188,12 @@ void Assembler::evaluate(const std::vector<double>& u, double lambda, bool want_
   // One parallel region for all colours: a barrier between two colours instead of a fork and a join
   // per colour; chunks handed out as threads come, so a descheduled thread's share is taken by
   // the others (within a colour every pair writes entries of its own: any order gives the same
-  // bits). Serial below parallel_min_pairs, where the barriers cost more than they save.
+  // bits). Serial below parallel_min_pairs, where the barriers cost more than they save, and on
+  // as many threads as cores are free above.
   const int ncolours = colours(), chunk = std::max(options_.chunk, 1);
-#pragma omp parallel if (static_cast<int>(order_.size()) >= options_.parallel_min_pairs)
+  const bool parallel = static_cast<int>(order_.size()) >= options_.parallel_min_pairs;
+  const int team = parallel ? linalg::phase_threads() : 1;  // the cores free now (linalg::phase_threads)
+#pragma omp parallel if (team > 1) num_threads(team)
   for (int c = 0; c < ncolours; ++c) {
     const int begin = colour_start_[c], end = colour_start_[c + 1];
 #pragma omp for schedule(dynamic, chunk)

@@ -76,6 +76,9 @@ std::string Summary::full() const {
                            "docs/model.md, Snaps)", snaps));
   row("factorisations / solves", fmt::format("{} / {}", factorizations, solves));
   row("numeric factorisations", fmt::format("{}", factorizations));
+  if (trimmed_factorizations > 0)
+    row("threads trimmed", fmt::format("{} of them on fewer threads than used: other tasks held the cores "
+                                       "(docs/performance.md, Threads)", trimmed_factorizations));
   std::string why;
   for (const auto& [reason, count] : factorization_reasons) why += fmt::format("{}{} {}", why.empty() ? "" : ", ", reason, count);
   row("factorisation reasons", why.empty() ? "none" : why);
@@ -179,6 +182,7 @@ void take_solver_stats(Summary& s, const linalg::SolverStats& st) {
   s.ordering = st.ordering;
   s.solver_used = st.used;
   s.fallbacks = st.fallbacks;
+  s.trimmed_factorizations = st.trimmed_factorizations;
   s.single_solves = st.single_solves;
   s.single_declined = st.single_declined;
 }

@@ -155,6 +155,7 @@ struct Summary {
   std::string ordering;
   std::string solver_asked, solver_used;  // the backend asked for; the factorisation the last solve used
   int fallbacks = 0;                      // supernodal LL^T attempts that failed over to LDL^T (indefinite K)
+  int trimmed_factorizations = 0;         // supernodal ones on fewer threads: other tasks held the cores
   // The corrector's linear systems (issue 12): "direct" or "krylov" ([path] linear_solver); why
   // each numeric factorisation was made (reason, count; those made, in a fixed order); GMRES solves
   // and their iterations (each one solve with a factor).

@@ -61,6 +61,7 @@ void SolverStats::add(const SolverStats& o) {
   analyze_seconds += o.analyze_seconds, factorize_seconds += o.factorize_seconds, solve_seconds += o.solve_seconds;
   analyses += o.analyses, factorizations += o.factorizations, solves += o.solves, fallbacks += o.fallbacks;
   single_solves += o.single_solves, single_declined += o.single_declined;
+  trimmed_factorizations += o.trimmed_factorizations;
   factor_nonzeros = o.factor_nonzeros, ordering = o.ordering, used = o.used;
 }
 

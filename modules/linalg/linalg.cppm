@@ -62,6 +62,7 @@ struct SolverStats {
   double analyze_seconds = 0, factorize_seconds = 0, solve_seconds = 0;  // failed attempts included
   int analyses = 0, factorizations = 0, solves = 0;  // every numeric factorisation, failed attempts too
   int fallbacks = 0;            // supernodal LL^T attempts that failed (indefinite K) and went on to LDL^T
+  int trimmed_factorizations = 0;  // supernodal ones run on fewer threads than `used`: other tasks held cores
   int single_solves = 0;        // of `solves`, by precondition() on the single-precision copy of the factor
   int single_declined = 0;      // factors whose single-precision copy failed precondition()'s check
   double factor_nonzeros = 0;   // of the last factor
@@ -125,6 +126,11 @@ int available_cores();
 Threads use_threads(int given);
 // The last setting (before any: the runtime's own).
 Threads threads();
+// The threads for a large phase about to start (a supernodal factorisation, a parallel assembly):
+// the count given when one was (--threads, [path] threads, OMP_NUM_THREADS), else the cores of
+// `used` that no other runnable task of the machine holds now, at least one. Beside busy processes
+// a phase on more threads than free cores waits at every join for a descheduled thread.
+int phase_threads();
 // A threaded OpenBLAS's own count for what follows (nothing without one): one during CHOLMOD's
 // supernodal solves, whose BLAS-2 call per supernode is too small to share, so the second thread
 // only spun in sched_yield (10^6 grains: 77 solves took 47.5 s on 2 threads, 41.1 s on one).

@@ -278,7 +278,9 @@ struct SparseSolver::Impl {
     // descheduled thread. Serial inside, the BLAS does the work (docs/performance.md, Threads).
     const int levels = omp_get_max_active_levels();
     omp_set_max_active_levels(0);
-    blas_threads(threads().used);  // the solves left it at one
+    const int team = phase_threads();
+    if (team < threads().used) ++stats.trimmed_factorizations;
+    blas_threads(team);  // the solves left it at one
     cholmod_factorize(&s, cholesky, &common);
     omp_set_max_active_levels(levels);
     blas_threads(1);  // before blas_rest: OpenBLAS's setter starts a stopped pool at its count

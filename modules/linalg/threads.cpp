@@ -1,6 +1,7 @@
 // lagrain.linalg, threads: every parallel part of the process (the assembly's OpenMP loops,
-// CHOLMOD's, a threaded BLAS) runs with one thread count, the cores this process may use, and its
-// threads sleep while they wait, so a busy machine slows a run by its fair share (docs/performance.md, Threads).
+// CHOLMOD's, a threaded BLAS) runs with one thread count, the cores this process may use, trimmed at
+// the start of each large phase to the cores no other task is running on; its threads sleep while
+// they wait, so a busy machine slows a run by its fair share (docs/performance.md, Threads).
 module;
 #include <dlfcn.h>
 #include <omp.h>
@@ -53,7 +54,24 @@ int cgroup_cores() {
   return got == 2 && q > 0 && period > 0 ? std::max(1, static_cast<int>(std::ceil(q / period))) : 0;
 }
 
+// Tasks runnable on this machine now besides the caller (/proc/loadavg's "running/total", which counts
+// the caller too, as GNU libgomp's dynamic mode reads it); -1 when it cannot be read.
+int others_running() {
+  std::FILE* f = std::fopen("/proc/loadavg", "r");
+  if (!f) return -1;
+  int running = 0, total = 0;
+  const int got = std::fscanf(f, "%*f %*f %*f %d/%d", &running, &total);
+  std::fclose(f);
+  return got == 2 && running >= 1 ? running - 1 : -1;
+}
+
 }  // namespace
+
+int phase_threads() {
+  if (current.used <= 1 || current.given > 0) return std::max(current.used, 1);
+  const int busy = others_running();
+  return busy < 0 ? current.used : std::clamp(current.available - busy, 1, current.used);
+}
 
 int available_cores() {
   cpu_set_t set;
