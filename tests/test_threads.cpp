@@ -86,7 +86,7 @@ TEST_CASE("ThreadCountFollowsTheCoresAvailable") {
 }
 
 TEST_CASE("ALargePhaseRunsOnTheCoresNoOtherTaskHolds") {
-  // Beside as many busy processes as cores, a factorisation or a parallel assembly starts on one
+  // Beside as many busy processes as online cores, a factorisation or a parallel assembly starts on one
   // thread (a team larger than the free cores waits at every join for a descheduled thread); a count
   // given is kept whatever the load.
   if (std::getenv("OMP_NUM_THREADS")) {
@@ -98,15 +98,17 @@ TEST_CASE("ALargePhaseRunsOnTheCoresNoOtherTaskHolds") {
   const int quiet = linalg::phase_threads();
   CHECK(quiet >= 1);
   CHECK(quiet <= cores);
+  // As many as the machine has online cores: the runnable tasks counted are the machine's.
+  const int online = static_cast<int>(sysconf(_SC_NPROCESSORS_ONLN));
   std::vector<pid_t> busy;
-  for (int k = 0; k < cores; ++k)
+  for (int k = 0; k < online; ++k)
     if (const pid_t pid = fork(); pid == 0) {
       for (volatile unsigned long spin = 0;; spin = spin + 1) {
       }
     } else if (pid > 0) {
       busy.push_back(pid);
     }
-  REQUIRE(static_cast<int>(busy.size()) == cores);
+  REQUIRE(static_cast<int>(busy.size()) == online);
   std::this_thread::sleep_for(std::chrono::milliseconds(200));
   const int loaded = linalg::phase_threads();
   linalg::use_threads(cores);

@@ -127,8 +127,8 @@ Threads use_threads(int given);
 // The last setting (before any: the runtime's own).
 Threads threads();
 // The threads for a large phase about to start (a supernodal factorisation, a parallel assembly):
-// the count given when one was (--threads, [path] threads, OMP_NUM_THREADS), else the cores of
-// `used` that no other runnable task of the machine holds now, at least one. Beside busy processes
+// the count given when one was (--threads, [path] threads, OMP_NUM_THREADS), else as many of `used`
+// as the machine's online cores less its other runnable tasks now leave, at least one. Beside busy processes
 // a phase on more threads than free cores waits at every join for a descheduled thread.
 int phase_threads();
 // A threaded OpenBLAS's own count for what follows (nothing without one): one during CHOLMOD's

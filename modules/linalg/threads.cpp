@@ -69,8 +69,10 @@ int others_running() {
 
 int phase_threads() {
   if (current.used <= 1 || current.given > 0) return std::max(current.used, 1);
-  const int busy = others_running();
-  return busy < 0 ? current.used : std::clamp(current.available - busy, 1, current.used);
+  // The count is the machine's, so are the cores it is held against: within our affinity and quota
+  // (`used`), as many as the machine's online cores leave free.
+  const int busy = others_running(), online = static_cast<int>(sysconf(_SC_NPROCESSORS_ONLN));
+  return busy < 0 || online < 1 ? current.used : std::clamp(online - busy, 1, current.used);
 }
 
 int available_cores() {
