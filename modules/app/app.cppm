@@ -182,6 +182,9 @@ struct ProcessResult {
   double seconds = 0;
   double started_epoch = 0;  // system clock at the fork, seconds since 1970 (for a peer's own timestamps)
 };
+// The benchmarks' shear as a scene file's text: an nx x ny square membrane, bottom row clamped, top
+// row moved by `shift` (times lambda) and held, no frames; `path_keys` the [path] table's lines.
+std::string shear_scene(const std::string& title, int nx, int ny, double shift, const std::string& path_keys);
 // argv[0] found on PATH; threads > 0 sets every thread count the child could read, 0 leaves them.
 ProcessResult run_process(const std::vector<std::string>& argv, const std::filesystem::path& log, int threads);
 // A state file (grain,x,y,rotation) of `model` measured under our exact model at lambda against a

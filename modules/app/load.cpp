@@ -55,16 +55,6 @@ struct BusyLoops {
   BusyLoops& operator=(const BusyLoops&) = delete;
 };
 
-// The scene of one static state: a side x side square membrane, bottom clamped, top sheared.
-std::string static_scene(int side) {
-  return fmt::format("title = \"bench --load: {0} x {0}\"\n[grains]\nnx = {0}\nny = {0}\n"
-                     "[[constraint]]\nselect = \"bottom\"\nux = 0.0\nuy = 0.0\nrotation = 0.0\n"
-                     "[[constraint]]\nselect = \"top\"\nux = {1}\nuy = 0.0\nrotation = 0.0\n"
-                     "[path]\nmethod = \"newton\"\nlambda_end = 0.5\nstep = 0.5\nmax_steps = 1\ntolerance = 1e-9\n"
-                     "[render]\nframes = false\n",
-                     side, 0.1 * side);
-}
-
 }  // namespace
 
 int bench_load(const BenchOptions& o, const linalg::Threads& threads) {
@@ -89,7 +79,9 @@ int bench_load(const BenchOptions& o, const linalg::Threads& threads) {
   int status = 0;
   for (int side : sides) {
     const fs::path scene = dir / fmt::format("static-{}.toml", side), out = dir / fmt::format("run-{}", side);
-    std::ofstream(scene) << static_scene(side);
+    // The shear of `bench` (sheared()): the top row moved by 0.1 side per unit lambda.
+    std::ofstream(scene) << shear_scene(fmt::format("bench --load: {0} x {0}", side), side, side, 0.1 * side,
+                                        "method = \"newton\"\nlambda_end = 0.5\nstep = 0.5\nmax_steps = 1\ntolerance = 1e-9\n");
     const auto once = [&] {
       const auto r = run_process({self.string(), "run", scene.string(), "--out", out.string(), "--no-frames"},
                                  dir / "log.txt", 0);

@@ -25,6 +25,16 @@ namespace fs = std::filesystem;
 
 namespace lagrain::app {
 
+std::string shear_scene(const std::string& title, int nx, int ny, double shift, const std::string& path_keys) {
+  return fmt::format(
+      "title = \"{}\"\n[grains]\nlattice = \"square\"\nnx = {}\nny = {}\nradius = 0.5\n"
+      "[interactions]\na = 1.0\nb = 0.1\nc = 0.5\n"
+      "[[constraint]]\nselect = \"bottom\"\nux = 0.0\nuy = 0.0\nrotation = 0.0\n"
+      "[[constraint]]\nselect = \"top\"\nux = {}\nuy = 0.0\nrotation = 0.0\n"
+      "[path]\n{}[render]\nframes = false\n",
+      title, nx, ny, output::number(shift), path_keys);
+}
+
 ProcessResult run_process(const std::vector<std::string>& args, const fs::path& log, int threads) {
   // Every thread count a child could read, set to ours (OpenMP of YADE, BLAS of numpy); 0: as they are.
   const std::string t = std::to_string(threads);

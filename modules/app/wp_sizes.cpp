@@ -45,17 +45,6 @@ Size parse_size(const std::string& s) {
   return z;
 }
 
-// The benchmark scene: the shear of the issue, top row moved by `shift` and held, lambda to 1.
-std::string scene_text(const Size& z, double shift, int threads, const std::string& path_keys) {
-  return fmt::format(
-      "title = \"work-precision shear {}\"\n[grains]\nlattice = \"square\"\nnx = {}\nny = {}\nradius = 0.5\n"
-      "[interactions]\na = 1.0\nb = 0.1\nc = 0.5\n"
-      "[[constraint]]\nselect = \"bottom\"\nux = 0.0\nuy = 0.0\nrotation = 0.0\n"
-      "[[constraint]]\nselect = \"top\"\nux = {}\nuy = 0.0\nrotation = 0.0\n"
-      "[path]\nlambda_end = 1.0\nmax_steps = 100000\nthreads = {}\n{}[render]\nframes = false\n",
-      z.name, z.nx, z.ny, output::number(shift), threads, path_keys);
-}
-
 // One of our sweeps: its [path] keys at each setting.
 struct Sweep {
   std::string method, legend;
@@ -99,7 +88,8 @@ TimedRun run_ours(const WorkPrecisionOptions& o, const Size& z, const fs::path& 
                   double setting, const std::string& keys) {
   fs::create_directories(dir);
   const fs::path scene = dir.string() + ".toml";
-  io::write_atomic(scene, scene_text(z, o.shift, o.threads, keys));
+  io::write_atomic(scene, shear_scene("work-precision shear " + z.name, z.nx, z.ny, o.shift,
+                                      fmt::format("lambda_end = 1.0\nmax_steps = 100000\nthreads = {}\n{}", o.threads, keys)));
   const std::vector<std::string> argv{o.program, "run", scene.string(), "--out", dir.string(), "--no-frames",
                                       "--threads", std::to_string(o.threads)};
   std::vector<double> times;
