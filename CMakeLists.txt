@@ -84,6 +84,7 @@ target_sources(lagrain_core PUBLIC FILE_SET CXX_MODULES BASE_DIRS modules FILES
   modules/linalg/krylov.cppm
   modules/linalg/linalg.cppm
   modules/linalg/mumps.cppm
+  modules/linalg/tree.cppm
   modules/assembly/assembly.cppm
   modules/continuation/types.cppm
   modules/continuation/tracer.cppm

@@ -198,3 +198,80 @@ TEST_CASE("AnIllConditionedOrIndefiniteFactorKeepsThePreconditionerInDoublePreci
   CHECK(solver.stats().single_solves == 0);
   CHECK(solver.stats().single_declined == 1);
 }
+
+TEST_CASE("AFactorOnDisjointSubtreesAtOnceSolvesAsTheDenseEliminationWithTheSameBitsOnAnyThreadCount") {
+  // A 30 x 30 grid, its elimination tree cut into pieces (split_entries = 0: every factor is).
+  const auto A = grid(30);
+  const auto b = rhs(A.size());
+  std::vector<double> b2(A.size());
+  for (std::size_t i = 0; i < b2.size(); ++i) b2[i] = std::cos(0.3 * static_cast<double>(i));
+  const auto expected = testing::dense_solve(A, b), expected2 = testing::dense_solve(A, b2);
+  double size = 0;
+  for (double v : expected) size = std::max(size, std::abs(v));
+  linalg::SolverOptions split{Backend::supernodal};
+  split.split_entries = 0;
+  std::vector<std::vector<double>> exact, single;
+  for (int threads : {1, 2}) {
+    INFO(threads << " threads");
+    linalg::use_threads(threads);
+    linalg::SparseSolver solver(split);
+    REQUIRE(solver.factorize(sparse(A)) == linalg::FactorStatus::positive_definite);
+    CHECK(solver.stats().used.starts_with("supernodal LL^T, "));
+    CHECK(solver.stats().used.ends_with(" subtrees at once"));
+    std::vector<double> x, y;
+    REQUIRE(solver.solve(b, x) == linalg::SolveStatus::ok);
+    CHECK(max_diff(x, expected) < 1e-12 * size);
+    // The single-precision copy from the first vector on, checked by A y - b itself.
+    REQUIRE(solver.precondition(b, y) == linalg::SolveStatus::ok);
+    CHECK(max_diff(y, expected) < 1e-5 * size);
+    CHECK(max_diff(y, expected) > 1e-12 * size);
+    REQUIRE(solver.precondition(b2, y) == linalg::SolveStatus::ok);
+    CHECK(solver.stats().single_solves == 2);
+    CHECK(solver.stats().single_declined == 0);
+    CHECK(max_diff(y, expected2) < 1e-5 * size);
+    CHECK(max_diff(y, expected2) > 1e-12 * size);
+    exact.push_back(x);
+    single.push_back(y);
+  }
+  linalg::use_threads(0);
+  CHECK(exact[0] == exact[1]);
+  CHECK(single[0] == single[1]);
+  // CHOLMOD's own factorisation of the same analysis, to round-off.
+  linalg::SparseSolver plain({Backend::supernodal});
+  REQUIRE(plain.factorize(sparse(A)) == linalg::FactorStatus::positive_definite);
+  CHECK(plain.stats().used == "supernodal LL^T");
+  std::vector<double> x;
+  REQUIRE(plain.solve(b, x) == linalg::SolveStatus::ok);
+  CHECK(max_diff(x, exact[0]) < 1e-13 * size);
+  // Indefinite: a piece meets a pivot that is not positive, and the LDL^T gives the inertia.
+  auto B = A;
+  for (std::size_t i = 0; i < B.size(); ++i) B[i][i] -= 3.0;
+  int negative = 0;
+  for (double e : linalg::dense_eigenvalues(sparse(B))) negative += e < 0;
+  REQUIRE(negative > 0);
+  linalg::SparseSolver solver(split);
+  REQUIRE(solver.factorize(sparse(B)) == linalg::FactorStatus::indefinite);
+  CHECK(solver.negative_eigenvalues() == negative);
+  CHECK(solver.stats().fallbacks == 1);
+  // And positive definite again on the same pattern: the pieces factorise it.
+  REQUIRE(solver.factorize(sparse(A)) == linalg::FactorStatus::positive_definite);
+  REQUIRE(solver.solve(b, x) == linalg::SolveStatus::ok);
+  CHECK(x == exact[0]);
+  // Too ill-conditioned for single precision (the grid shifted to a smallest eigenvalue of 1e-9):
+  // the check declines the copy and every preconditioner solve is solve()'s.
+  auto C = A;
+  const double lowest = linalg::dense_eigenvalues(sparse(A)).front();
+  for (std::size_t i = 0; i < C.size(); ++i) C[i][i] -= lowest - 1e-9;
+  linalg::SparseSolver fine(split);
+  REQUIRE(fine.factorize(sparse(C)) == linalg::FactorStatus::positive_definite);
+  CHECK(fine.stats().used.ends_with(" subtrees at once"));
+  const auto& c = b;
+  std::vector<double> z;
+  REQUIRE(fine.solve(c, x) == linalg::SolveStatus::ok);
+  for (int k = 0; k < 2; ++k) {
+    REQUIRE(fine.precondition(c, z) == linalg::SolveStatus::ok);
+    CHECK(z == x);
+  }
+  CHECK(fine.stats().single_declined == 1);
+  CHECK(fine.stats().single_solves == 0);
+}

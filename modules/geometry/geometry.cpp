@@ -121,10 +121,14 @@ std::vector<Pair> find_pairs(const std::vector<Grain>& grains, double contact_to
 
   const auto interacting = [&](int i, int j) {
     const Grain &a = grains[i], &b = grains[j];
-    const double distance = std::hypot(b.x - a.x, b.y - a.y), contact = a.radius + b.radius;
+    const double dx = b.x - a.x, dy = b.y - a.y, contact = a.radius + b.radius, far = contact * reach;
+    // The square settles all but the pairs within round-off of the reach, for which hypot decides.
+    const double d2 = dx * dx + dy * dy;
+    if (d2 > far * far * (1 + 1e-9) && d2 > 1e-24 * contact * contact * (1 + 1e-9)) return false;
+    const double distance = std::hypot(dx, dy);
     if (distance <= 1e-12 * contact)
       throw SceneError(fmt::format("grains {} and {} have coincident centres ({}, {})", i, j, a.x, a.y));
-    return distance <= contact * reach;
+    return distance <= far;
   };
   std::vector<Pair> pairs;
   std::vector<int> partners;

@@ -28,6 +28,7 @@ void SolverOptions::validate() const {
                                                  "(install libmumps-dev and libopenmpi-dev, then tools/setup)");
   options::check_number("solver.zero_pivot", zero_pivot, options::between(0, 1, true, true));
   options::check_integer("solver.ranks", ranks, options::between(0, 1));
+  options::check_number("solver.split_entries", split_entries, options::at_least(0));
 }
 
 std::string describe(const SolverOptions& o) {
@@ -67,12 +68,33 @@ void SolverStats::add(const SolverStats& o) {
 
 void SymmetricMatrix::multiply(const double* x, double* y) const {
   std::fill(y, y + n, 0.0);
-  for (int j = 0; j < n; ++j)
-    for (int p = colptr[j]; p < colptr[j + 1]; ++p) {
-      const int i = rowind[p];
-      y[i] += values[p] * x[j];
-      if (i != j) y[j] += values[p] * x[i];
-    }
+  // Columns from..to, their terms in rows below `split` into above[row - low] (none when split is 0).
+  const auto columns = [&](int from, int to, int split, int low, double* above) {
+    for (int j = from; j < to; ++j)
+      for (int p = colptr[j]; p < colptr[j + 1]; ++p) {
+        const int i = rowind[p];
+        (i >= split ? y[i] : above[i - low]) += values[p] * x[j];
+        if (i != j) y[j] += values[p] * x[i];
+      }
+  };
+  // From 5 10^5 rows (GMRES's product at 10^6 grains: 60 of 30 ms each) the columns in two halves
+  // at once, the second half's terms above its first column summed apart and added after: always
+  // so, whatever the threads, so the bits do not depend on them.
+  constexpr int kHalves = 500000;
+  if (n < kHalves) return columns(0, n, 0, 0, nullptr);
+  const int m = n / 2;
+  int low = m;  // the highest row the second half reaches below m
+  for (int j = m; j < n; ++j)
+    if (colptr[j] < colptr[j + 1]) low = std::min(low, rowind[colptr[j]]);
+  std::vector<double> above(m - low, 0.0);
+#pragma omp parallel sections num_threads(phase_threads() > 1 ? 2 : 1)
+  {
+#pragma omp section
+    columns(0, m, 0, 0, nullptr);
+#pragma omp section
+    columns(m, n, m, low, above.data());
+  }
+  for (int i = low; i < m; ++i) y[i] += above[i - low];
 }
 
 std::vector<double> dense_eigenvalues(const SymmetricMatrix& A) {

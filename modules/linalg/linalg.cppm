@@ -41,6 +41,10 @@ struct SolverOptions {
   // mumps: the MPI ranks that factorise, 0 every rank of the run (rank 0 drives, the others serve),
   // 1 this process alone.
   int ranks = 0;
+  // A supernodal factor of at least this many entries is factorised and solved by disjoint subtrees
+  // of its elimination tree at once, a thread each (tree.cppm); a smaller one by CHOLMOD on one
+  // thread of our own, its BLAS on all (docs/performance.md, Threads: the crossover).
+  double split_entries = 3e7;
 
   // Throws options::OptionError naming the bad key ("solver.zero_pivot").
   void validate() const;

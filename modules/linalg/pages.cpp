@@ -32,7 +32,7 @@ namespace {
 
 constexpr std::size_t huge_page = std::size_t(2) << 20;
 constexpr std::size_t big_block = std::size_t(1) << 20;    // smaller ones: malloc's own reuse serves
-constexpr std::size_t cache_limit = std::size_t(256) << 20;  // resident but unused, at most
+constexpr std::size_t cache_limit = std::size_t(512) << 20;  // resident but unused, at most
 constexpr int max_live = 8192, max_cached = 64;
 
 struct Block {
@@ -49,7 +49,9 @@ struct Pages {
   Block cached[max_cached];  // oldest first
   int cached_count = 0;
   std::size_t cached_bytes = 0;
+  Block warm{nullptr, 0};  // faulted in ahead (lagrain_pages_warm): blocks of warm_min up are cut from its front
 };
+constexpr std::size_t warm_min = std::size_t(512) << 20;
 constinit Pages pages{};
 
 // malloc's heap on huge pages too (operator new's blocks below big_block, and the C libraries'
@@ -116,6 +118,16 @@ void* allocate(std::size_t n, bool& fresh) {
         fresh = false;
         return b.p;
       }
+  }
+  {
+    std::lock_guard lock(pages.mutex);
+    if (bytes >= warm_min && pages.warm.bytes >= bytes && pages.live_count < max_live) {
+      void* p = pages.warm.p;
+      pages.warm = {static_cast<char*>(p) + bytes, pages.warm.bytes - bytes};
+      pages.live[pages.live_count++] = {p, bytes};
+      fresh = true;  // zero: warmed by writing zeros
+      return p;
+    }
   }
   void* p = map(bytes);
   if (!p) return nullptr;
@@ -229,6 +241,34 @@ void* ss_realloc(void* p, std::size_t n) {
 
 }  // namespace
 
+// A fresh page's first touch is the host's work on this project's virtualised machines (0.67 GB/s,
+// 11 GB/s for pages freed a moment before): the sparse solver has `bytes` faulted in on a core that
+// METIS leaves idle, for the factor and its single-precision copy to come (sparse.cpp).
+extern "C" void lagrain_pages_warm(std::size_t bytes) {
+  bytes = (bytes + huge_page - 1) & ~(huge_page - 1);
+  char* p = bytes ? static_cast<char*>(map(bytes)) : nullptr;
+  if (!p) return;
+  for (std::size_t at = 0; at < bytes; at += 4096) static_cast<volatile char*>(p)[at] = 0;
+  Block old{nullptr, 0};
+  {
+    std::lock_guard lock(pages.mutex);
+    old = pages.warm;
+    pages.warm = {p, bytes};
+  }
+  if (old.p) munmap(old.p, old.bytes);
+}
+
+// Returns what is left of the warmed pages.
+extern "C" void lagrain_pages_cool() {
+  Block old{nullptr, 0};
+  {
+    std::lock_guard lock(pages.mutex);
+    old = pages.warm;
+    pages.warm = {nullptr, 0};
+  }
+  if (old.p) munmap(old.p, old.bytes);
+}
+
 // Called by the sparse solver before each cholmod_start (lagrain.linalg, sparse.cpp).
 extern "C" void lagrain_pages_for_cholmod() {
   static std::once_flag once;
@@ -287,4 +327,6 @@ void operator delete(void* p, std::align_val_t, const std::nothrow_t&) noexcept 
 void operator delete[](void* p, std::align_val_t, const std::nothrow_t&) noexcept { big_or_free(p); }
 #else
 extern "C" void lagrain_pages_for_cholmod() {}
+extern "C" void lagrain_pages_warm(std::size_t) {}
+extern "C" void lagrain_pages_cool() {}
 #endif

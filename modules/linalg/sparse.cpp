@@ -12,15 +12,22 @@ module;
 #include <memory>
 #include <stdexcept>
 #include <string>
+#include <thread>
 #include <vector>
 module lagrain.linalg;
 import :mumps;
+import :tree;
 
 // Defined in pages.cpp, a plain translation unit (the global allocation functions live there).
 extern "C" void lagrain_pages_for_cholmod();
+extern "C" void lagrain_pages_warm(std::size_t bytes);
+extern "C" void lagrain_pages_cool();
 
 namespace lagrain::linalg {
 namespace {
+
+// Unknowns from which the ordering is METIS's alone (analyze).
+constexpr int kMetisOnly = 500000;
 
 // Below this a pivot is zero whatever the matrix's scale (a relative test alone fails at dmax = 0).
 constexpr double kTinyPivot = 1e-300;
@@ -44,82 +51,15 @@ int count_negative(std::size_t n, const D& d, double zero_pivot, bool& zero) {
   return negative;
 }
 
-// A supernodal factor's structure (CHOLMOD's arrays): supernode k holds columns super[k] ..
-// super[k+1] - 1, its rows are rows[pi[k] .. pi[k+1]), its values start at px[k].
-struct Supernodes {
-  const int *super, *pi, *px, *rows;
-  int count;
-  explicit Supernodes(const cholmod_factor& L)
-      : super(static_cast<const int*>(L.super)), pi(static_cast<const int*>(L.pi)), px(static_cast<const int*>(L.px)),
-        rows(static_cast<const int*>(L.s)), count(static_cast<int>(L.nsuper)) {}
-};
-
-// L L^T x = x in place on a supernodal factor's structure with values Lx (CHOLMOD's layout: per
-// supernode a column-major block of its rows, the diagonal block first) and t as workspace. Each
-// column is one contiguous pass (vectorised), its triangle and the rows below together: in two
-// passes, each column's start was a cache miss (1.5x CHOLMOD's speed at 6.5e7 entries, not 2x).
-void supernodal_solve(const cholmod_factor& L, const float* Lx, float* x, float* t) {
-  const auto [super, pi, px, rows, ns] = Supernodes(L);
-  for (int k = 0; k < ns; ++k) {
-    const int nc = super[k + 1] - super[k], nr = pi[k + 1] - pi[k], no = nr - nc;
-    const int* R = rows + pi[k] + nc;
-    float* x1 = x + super[k];
-    for (int i = 0; i < no; ++i) t[i] = 0;
-    for (int j = 0; j < nc; ++j) {
-      const float *a = Lx + px[k] + j * nr, *below = a + nc;
-      const float xj = x1[j] / a[j];
-      x1[j] = xj;
-      for (int i = j + 1; i < nc; ++i) x1[i] -= a[i] * xj;
-      for (int i = 0; i < no; ++i) t[i] += below[i] * xj;
-    }
-    for (int i = 0; i < no; ++i) x[R[i]] -= t[i];
-  }
-  for (int k = ns - 1; k >= 0; --k) {
-    const int nc = super[k + 1] - super[k], nr = pi[k + 1] - pi[k], no = nr - nc;
-    const int* R = rows + pi[k] + nc;
-    float* x1 = x + super[k];
-    for (int i = 0; i < no; ++i) t[i] = x[R[i]];
-    for (int j = nc - 1; j >= 0; --j) {
-      const float *a = Lx + px[k] + j * nr, *below = a + nc;
-      float in = 0, out = 0;
-#pragma omp simd reduction(+ : in)
-      for (int i = j + 1; i < nc; ++i) in += a[i] * x1[i];
-#pragma omp simd reduction(+ : out)
-      for (int i = 0; i < no; ++i) out += below[i] * t[i];
-      x1[j] = (x1[j] - in - out) / a[j];
-    }
-  }
-}
-
-// z = L L^T v on the same structure, in double precision: the factored matrix (permuted) applied
-// to v without the matrix itself, for precondition()'s check. v is left unchanged; w is workspace.
-void supernodal_product(const cholmod_factor& L, const double* Lx, const double* v, double* w, double* z) {
-  const auto [super, pi, px, rows, ns] = Supernodes(L);
-  for (int k = 0; k < ns; ++k) {  // w = L^T v
-    const int nc = super[k + 1] - super[k], nr = pi[k + 1] - pi[k];
-    const double* A = Lx + px[k];
-    const int* R = rows + pi[k];
-    for (int j = 0; j < nc; ++j) {
-      double acc = 0;
-      for (int i = j; i < nr; ++i) acc += A[i + j * nr] * v[R[i]];
-      w[super[k] + j] = acc;
-    }
-  }
-  for (std::size_t i = 0; i < L.n; ++i) z[i] = 0;
-  for (int k = 0; k < ns; ++k) {  // z = L w
-    const int nc = super[k + 1] - super[k], nr = pi[k + 1] - pi[k];
-    const double* A = Lx + px[k];
-    const int* R = rows + pi[k];
-    for (int j = 0; j < nc; ++j) {
-      const double wj = w[super[k] + j];
-      for (int i = j; i < nr; ++i) z[R[i]] += A[i + j * nr] * wj;
-    }
-  }
-}
-
 FactorStatus status_of(int negative, bool zero) {
   if (zero) return FactorStatus::singular;
   return negative == 0 ? FactorStatus::positive_definite : FactorStatus::indefinite;
+}
+
+Supernodal structure_of(const cholmod_factor& L) {
+  return {static_cast<int>(L.n), static_cast<int>(L.nsuper), static_cast<const int*>(L.super),
+          static_cast<const int*>(L.pi), static_cast<const int*>(L.px), static_cast<const int*>(L.s),
+          static_cast<const int*>(L.Perm)};
 }
 
 }  // namespace
@@ -137,7 +77,16 @@ struct SparseSolver::Impl {
   // precondition(): the supernodal factor's values in single precision, made and checked at its
   // first use after each factorisation; workspace for the permuted vector and the updates.
   enum class Single { untried, accurate, inaccurate } single_state = Single::untried;
-  std::vector<float> single, single_x, single_t;
+  // Not value-initialised: to_single's threads write it first (a fresh page's first touch is the
+  // dearest part of making it, 1.7 s for 1.15 GB at 10^6 grains on one thread).
+  std::unique_ptr<float[]> single;
+  std::size_t single_size = 0;
+  // The supernodal factor's tree: its pieces at once on the threads for a factor of at least
+  // split_entries entries (our LL^T and solves), else one piece (CHOLMOD's LL^T and solve, our
+  // single-precision solve as a plain sweep).
+  std::unique_ptr<Tree> tree;
+  SymmetricMatrix factored;  // what the split factorisation factorised (precondition's check)
+  bool split() const { return tree && tree->pieces() > 1; }
   int negative = 0;
   SolverStats stats;
 
@@ -149,6 +98,7 @@ struct SparseSolver::Impl {
     common.quick_return_if_not_posdef = 1;  // an indefinite K goes on to LDL^T at once
   }
   ~Impl() {
+    lagrain_pages_cool();
     cholmod_free_factor(&cholesky, &common);
     cholmod_free_factor(&ldlt, &common);
     cholmod_free_dense(&x, &common);
@@ -177,7 +127,20 @@ struct SparseSolver::Impl {
     const auto t0 = std::chrono::steady_clock::now();
     cholmod_sparse s = view(A);
     common.supernodal = supernodal;
+    // CHOLMOD tries AMD first and METIS when AMD fills much; on a 2D packing this large METIS wins,
+    // and the AMD trial alone took 2 s at 10^6 grains.
+    const int methods = common.nmethods, first = common.method[0].ordering;
+    std::thread warm;
+    if (A.n >= kMetisOnly) {
+      common.nmethods = 1, common.method[0].ordering = CHOLMOD_METIS;
+      // The factor and its copy in single precision, ahead: 2D nested dissection fills about
+      // 4.4 n log2 n entries (287 M at 3 10^6 unknowns); a bad guess only costs the idle core.
+      const double entries = 4.4 * A.n * std::log2(double(A.n));
+      warm = std::thread([bytes = std::size_t(entries * (sizeof(double) + sizeof(float)))] { lagrain_pages_warm(bytes); });
+    }
     cholmod_factor* L = cholmod_analyze(&s, &common);
+    if (warm.joinable()) warm.join();
+    common.nmethods = methods, common.method[0].ordering = first;
     if (!L) throw std::runtime_error("CHOLMOD analysis failed (status " + std::to_string(common.status) + ")");
     stats.analyze_seconds += seconds_since(t0);
     ++stats.analyses;
@@ -227,6 +190,11 @@ struct SparseSolver::Impl {
       (L->is_super ? cholesky : ldlt) = L;  // a simplicial choice is used as the LDL^T itself
     }
     if (options.backend == Backend::supernodal && !cholesky) cholesky = analyze(A, CHOLMOD_SUPERNODAL);
+    if (cholesky && cholesky->is_super && !tree) {
+      const auto t0 = std::chrono::steady_clock::now();
+      tree = std::make_unique<Tree>(structure_of(*cholesky), A, double(cholesky->xsize) >= options.split_entries);
+      stats.analyze_seconds += seconds_since(t0);
+    }
   }
 
   FactorStatus factorize_definite(const SymmetricMatrix& A) {
@@ -235,7 +203,7 @@ struct SparseSolver::Impl {
     if (!cholesky || options.backend == Backend::simplicial) return factorize(A);
     single_state = Single::untried;
     cholmod_sparse s = view(A);
-    if (supernodal(s)) return FactorStatus::positive_definite;
+    if (supernodal(s, A)) return FactorStatus::positive_definite;
     active = nullptr;
     return FactorStatus::indefinite;
   }
@@ -247,7 +215,7 @@ struct SparseSolver::Impl {
     cholmod_sparse s = view(A);
     analyse(A);
     if (cholesky && options.backend != Backend::simplicial) {
-      if (supernodal(s)) return FactorStatus::positive_definite;
+      if (supernodal(s, A)) return FactorStatus::positive_definite;
       ++stats.fallbacks;  // not positive definite: a second factorisation follows
     }
     // Not positive definite (or asked for): LDL^T without pivoting; D's signs give the inertia.
@@ -270,7 +238,7 @@ struct SparseSolver::Impl {
   }
 
   // Supernodal LL^T of s into `cholesky`; true (and the active factor) when s is positive definite.
-  bool supernodal(cholmod_sparse& s) {
+  bool supernodal(cholmod_sparse& s, const SymmetricMatrix& A) {
     const auto t1 = std::chrono::steady_clock::now();
     common.final_ll = 1;
     // CHOLMOD's own OpenMP loops are tiny (one region per supernode: ~25 000 forks and joins per
@@ -280,16 +248,31 @@ struct SparseSolver::Impl {
     omp_set_max_active_levels(0);
     const int team = phase_threads();
     if (team < threads().used) ++stats.trimmed_factorizations;
-    blas_threads(team);  // the solves left it at one
-    cholmod_factorize(&s, cholesky, &common);
+    bool ok = true;
+    if (split()) {
+      if (cholesky->xtype == CHOLMOD_PATTERN) {  // the values CHOLMOD's factorisation would allocate
+        cholesky->x = cholmod_malloc(cholesky->xsize, sizeof(double), &common);
+        if (!cholesky->x) throw std::runtime_error("out of memory for the factor's " + std::to_string(cholesky->xsize) + " entries");
+        cholesky->xtype = CHOLMOD_REAL;
+        cholesky->is_ll = 1;
+      }
+      omp_set_max_active_levels(1);  // the pieces' team
+      ok = tree->factorize(A, static_cast<double*>(cholesky->x), team);
+      factored = A;
+      cholesky->minor = ok ? cholesky->n : 0;
+      common.status = CHOLMOD_OK;
+    } else {
+      blas_threads(team);  // the solves left it at one
+      cholmod_factorize(&s, cholesky, &common);
+    }
     omp_set_max_active_levels(levels);
     blas_threads(1);  // before blas_rest: OpenBLAS's setter starts a stopped pool at its count
     blas_rest();
     stats.factorize_seconds += seconds_since(t1);  // counted whether or not it succeeds
     ++stats.factorizations;
-    if (common.status != CHOLMOD_OK || cholesky->minor != cholesky->n) return false;
+    if (!ok || common.status != CHOLMOD_OK || cholesky->minor != cholesky->n) return false;
     stats.factor_nonzeros = common.lnz;
-    stats.used = "supernodal LL^T";
+    stats.used = split() ? "supernodal LL^T, " + std::to_string(tree->pieces()) + " subtrees at once" : "supernodal LL^T";
     active = cholesky;
     negative = 0;
     return true;
@@ -309,6 +292,8 @@ struct SparseSolver::Impl {
       const Eigen::Map<const Eigen::VectorXd> B(b.data(), static_cast<Eigen::Index>(b.size()));
       out.resize(b.size());
       Eigen::Map<Eigen::VectorXd>(out.data(), static_cast<Eigen::Index>(out.size())) = eigen.solve(B);
+    } else if (active && active == cholesky && split()) {
+      tree->solve(static_cast<const double*>(cholesky->x), b, out, phase_threads());
     } else {
       if (!active) return fail(SolveStatus::no_factor);
       cholmod_dense B{};
@@ -330,22 +315,51 @@ struct SparseSolver::Impl {
     return SolveStatus::ok;
   }
 
-  // x = (L L^T)^-1 b through the single-precision copy: P b permuted in, P^T out (CHOLMOD's Perm).
+  void make_single() {
+    const std::size_t size = static_cast<const int*>(cholesky->px)[cholesky->nsuper];
+    if (size != single_size) single.reset(new float[size]), single_size = size;
+    lagrain_pages_cool();  // the factor and this copy are made: what was warmed and is left goes back
+    tree->to_single(static_cast<const double*>(cholesky->x), single.get(), split() ? phase_threads() : 1);
+  }
+  // Keeps the copy if |miss| <= single_precision_check |b| (2-norms), miss what A x_single leaves of b.
+  void judge_single(const std::vector<double>& miss, const std::vector<double>& b) {
+    double m = 0, size = 0;
+    for (std::size_t i = 0; i < b.size(); ++i) m += miss[i] * miss[i], size += b[i] * b[i];
+    constexpr double check = SparseSolver::single_precision_check;
+    single_state = m <= check * check * size ? Single::accurate : Single::inaccurate;
+    if (single_state == Single::inaccurate) {
+      ++stats.single_declined;
+      single.reset(), single_size = 0;
+    }
+  }
+  // A factor on subtrees keeps the matrix it factorised (factored): its first preconditioner
+  // solve is the single-precision one, checked by A x_single - b itself, with no exact solve (at
+  // 10^6 grains that and L L^T's product took 1.7 s a factorisation); exact only if it fails.
+  SolveStatus first_split(const std::vector<double>& b, std::vector<double>& out) {
+    const auto t0 = std::chrono::steady_clock::now();
+    make_single();
+    single_solve(b, out);
+    std::vector<double> miss(b.size());
+    factored.multiply(out.data(), miss.data());
+    for (std::size_t i = 0; i < b.size(); ++i) miss[i] -= b[i];
+    judge_single(miss, b);
+    stats.solve_seconds += seconds_since(t0);
+    if (single_state == Single::inaccurate) return solve(b, out);
+    ++stats.solves;
+    ++stats.single_solves;
+    return SolveStatus::ok;
+  }
+
+  // x = (L L^T)^-1 b through the single-precision copy.
   void single_solve(const std::vector<double>& b, std::vector<double>& out) {
-    const int* perm = static_cast<const int*>(cholesky->Perm);
-    const std::size_t n = b.size();
-    single_x.resize(n);
-    single_t.resize(n);
-    for (std::size_t i = 0; i < n; ++i) single_x[i] = static_cast<float>(b[perm[i]]);
-    supernodal_solve(*cholesky, single.data(), single_x.data(), single_t.data());
-    out.resize(n);
-    for (std::size_t i = 0; i < n; ++i) out[perm[i]] = single_x[i];
+    tree->solve(single.get(), b, out, split() ? phase_threads() : 1);
   }
 
   SolveStatus precondition(const std::vector<double>& b, std::vector<double>& out) {
     if (mumps || options.backend == Backend::eigen || !active || active != cholesky || !cholesky->is_super ||
         single_state == Single::inaccurate)
       return solve(b, out);
+    if (single_state == Single::untried && split()) return first_split(b, out);
     if (single_state == Single::untried) {
       // The first vector is solved exactly, and the copy is kept only if, on it, A x_single = b
       // holds to within single_precision_check: what GMRES needs (it applies K P^-1, and this
@@ -356,23 +370,15 @@ struct SparseSolver::Impl {
       if (st != SolveStatus::ok) return st;
       const auto t0 = std::chrono::steady_clock::now();
       const double* Lx = static_cast<const double*>(cholesky->x);
-      single.assign(Lx, Lx + static_cast<const int*>(cholesky->px)[cholesky->nsuper]);
+      make_single();
       std::vector<double> check;
       single_solve(b, check);
       const int* perm = static_cast<const int*>(cholesky->Perm);
       const std::size_t n = b.size();
-      std::vector<double> e(n), w(n), z(n);
+      std::vector<double> e(n), z;
       for (std::size_t i = 0; i < n; ++i) e[i] = check[perm[i]] - out[perm[i]];
-      supernodal_product(*cholesky, Lx, e.data(), w.data(), z.data());
-      double miss = 0, size = 0;  // |A (x_single - x)| against |b|
-      for (std::size_t i = 0; i < n; ++i) miss += z[i] * z[i], size += b[i] * b[i];
-      single_state = miss <= SparseSolver::single_precision_check * SparseSolver::single_precision_check * size
-                         ? Single::accurate
-                         : Single::inaccurate;
-      if (single_state == Single::inaccurate) {
-        ++stats.single_declined;
-        single = {};
-      }
+      tree->product(Lx, e, z);  // A (x_single - x)
+      judge_single(z, b);
       stats.solve_seconds += seconds_since(t0);
       return SolveStatus::ok;
     }
@@ -393,6 +399,7 @@ SparseSolver::~SparseSolver() = default;
 FactorStatus SparseSolver::factorize(const SymmetricMatrix& A) { return impl_->factorize(A); }
 FactorStatus SparseSolver::factorize_definite(const SymmetricMatrix& A) { return impl_->factorize_definite(A); }
 void SparseSolver::new_pattern() {
+  impl_->tree.reset();
   cholmod_free_factor(&impl_->cholesky, &impl_->common);
   cholmod_free_factor(&impl_->ldlt, &impl_->common);
   impl_->active = nullptr;
