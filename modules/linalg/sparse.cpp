@@ -131,8 +131,8 @@ struct SparseSolver::Impl {
     // and the AMD trial alone took 2 s at 10^6 grains.
     const int methods = common.nmethods, first = common.method[0].ordering;
     std::thread warm;
-    if (A.n >= kMetisOnly) {
-      common.nmethods = 1, common.method[0].ordering = CHOLMOD_METIS;
+    if (A.n >= kMetisOnly) common.nmethods = 1, common.method[0].ordering = CHOLMOD_METIS;
+    if (A.n >= kMetisOnly && phase_threads() > 1) {  // a core METIS leaves idle, and no count of one given
       // The factor and its copy in single precision, ahead: 2D nested dissection fills about
       // 4.4 n log2 n entries (287 M at 3 10^6 unknowns); a bad guess only costs the idle core.
       const double entries = 4.4 * A.n * std::log2(double(A.n));
