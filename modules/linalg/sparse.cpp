@@ -75,7 +75,7 @@ struct SparseSolver::Impl {
   bool eigen_analysed = false, eigen_factored = false;
   std::unique_ptr<Mumps> mumps;  // Backend::mumps only
   // precondition(): the supernodal factor's values in single precision, made and checked at its
-  // first use after each factorisation; workspace for the permuted vector and the updates.
+  // first use after each factorisation.
   enum class Single { untried, accurate, inaccurate } single_state = Single::untried;
   // Not value-initialised: to_single's threads write it first (a fresh page's first touch is the
   // dearest part of making it, 1.7 s for 1.15 GB at 10^6 grains on one thread).

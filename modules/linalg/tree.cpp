@@ -1,8 +1,9 @@
 // lagrain.linalg's pieces of a supernodal elimination tree (tree.cppm): the left-looking LL^T of
 // CHOLMOD's t_cholmod_super_numeric on its symbolic analysis, with the disjoint subtrees at once, one
-// BLAS thread each, then the top on every thread; and the solves and product on the same pieces.
-// A piece's updates to the top go into lists (factorisation) or sums (solves) of its own, taken in
-// piece order afterwards, so the bits do not depend on which thread did what.
+// BLAS thread each, then the top on every thread; and the solves on the same pieces (the product
+// L L^T v, for a factor in one piece, on one thread). A piece's updates to the top go into lists
+// (factorisation) or sums (solves) of its own, taken in piece order afterwards, so the bits do not
+// depend on which thread did what.
 module;
 #include <dlfcn.h>
 #include <omp.h>
