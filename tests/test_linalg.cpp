@@ -6,9 +6,12 @@
 #include <catch2/catch.hpp>
 #include <cmath>
 #include <numbers>
+#include <string>
 #include <utility>
 #include <vector>
 import lagrain.linalg;
+import lagrain.scene;
+import lagrain.assembly;
 import lagrain.testing;
 
 using namespace lagrain;
@@ -274,4 +277,49 @@ TEST_CASE("AFactorOnDisjointSubtreesAtOnceSolvesAsTheDenseEliminationWithTheSame
   }
   CHECK(fine.stats().single_declined == 1);
   CHECK(fine.stats().single_solves == 0);
+}
+
+TEST_CASE("AJammedPackingWithRattlersFactorisesOnItsSubtreesAsCholmodDoes") {
+  // A disordered packing (rattlers pinned, a forest of small trees beside the large one), sheared so
+  // its stiffness is not the reference state's: the pieces' factor against CHOLMOD's on the same
+  // analysis, by the residual of each solve, and the inertia of a shift past its lowest eigenvalues.
+  const testing::TempDir dir;
+  const auto sc = scene::load_scene(dir.write("j.toml", "[grains]\nlattice = \"jammed\"\ncount = 1500\nradius = 0.5\n"
+                                                        "seed = 3\n" + std::string(testing::clamped_bottom) +
+                                                        "[[constraint]]\nselect = \"top\"\nux = 0.5\nuy = 0.0\n"
+                                                        "rotation = 0.0\n"));
+  const auto m = assembly::build_model(sc);
+  assembly::Assembler as(m);
+  std::vector<double> u(m.dofs(), 0.0);
+  assembly::apply_prescribed(m, 0.01, u);
+  assembly::Evaluation ev;
+  as.evaluate(u, 0.01, true, ev);
+  REQUIRE(!as.pinned_dofs().empty());  // the rattlers' zero modes, pinned
+  const auto& K = as.matrix();
+  linalg::SolverOptions split{Backend::supernodal};
+  split.split_entries = 0;
+  linalg::SparseSolver pieces(split), plain({Backend::supernodal});
+  REQUIRE(pieces.factorize(K) == linalg::FactorStatus::positive_definite);
+  REQUIRE(plain.factorize(K) == linalg::FactorStatus::positive_definite);
+  REQUIRE(pieces.stats().used.ends_with(" subtrees at once"));
+  const auto b = rhs(static_cast<std::size_t>(K.n));
+  std::vector<double> x, y, r(b.size());
+  REQUIRE(pieces.solve(b, x) == linalg::SolveStatus::ok);
+  REQUIRE(plain.solve(b, y) == linalg::SolveStatus::ok);
+  double size = 0, bn = 0, miss = 0;
+  for (std::size_t i = 0; i < b.size(); ++i) size = std::max(size, std::abs(y[i])), bn += b[i] * b[i];
+  CHECK(max_diff(x, y) < 1e-9 * size);
+  K.multiply(x.data(), r.data());
+  for (std::size_t i = 0; i < b.size(); ++i) miss += (r[i] - b[i]) * (r[i] - b[i]);
+  CHECK(std::sqrt(miss) < 1e-10 * std::sqrt(bn));
+  // Shifted by a diagonal of the stiffness's own scale: both find it indefinite, with one inertia.
+  auto S = K;
+  double dmax = 0;
+  for (int j = 0; j < S.n; ++j) dmax = std::max(dmax, S.values[S.colptr[j + 1] - 1]);
+  for (int j = 0; j < S.n; ++j) S.values[S.colptr[j + 1] - 1] -= 0.02 * dmax;
+  REQUIRE(pieces.factorize(S) == linalg::FactorStatus::indefinite);
+  REQUIRE(plain.factorize(S) == linalg::FactorStatus::indefinite);
+  CHECK(pieces.negative_eigenvalues() == plain.negative_eigenvalues());
+  CHECK(pieces.negative_eigenvalues() > 0);
+  CHECK(pieces.stats().fallbacks == 1);
 }
