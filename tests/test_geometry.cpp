@@ -96,6 +96,26 @@ TEST_CASE("CellGridPairsEqualBruteForce") {
   }
 }
 
+TEST_CASE("PairsOnTwoThreadsAreTheOneThreadList") {
+  // At kParallelPairs grains and up the ids are searched in two halves at once and joined: the
+  // serial list, which CellGridPairsEqualBruteForce checks against every pair.
+  auto g = random_packing(7, kParallelPairs + 2001, 450);
+  for (double tolerance : {0.0, 0.05}) {
+    const auto one = find_pairs(g, tolerance, 1), two = find_pairs(g, tolerance, 2);
+    CHECK(one.size() > g.size());
+    CHECK(as_pairs(two) == as_pairs(one));
+  }
+  // Coincident centres in the second half alone, then in both: the error the serial pass meets first.
+  const int n = static_cast<int>(g.size());
+  g[n - 1] = {g[n - 40].x, g[n - 40].y, 0.3};
+  const std::string second = "grains " + std::to_string(n - 40) + " and " + std::to_string(n - 1) + " have coincident centres";
+  CHECK_THROWS_WITH(find_pairs(g, 0, 1), Catch::StartsWith(second));
+  CHECK_THROWS_WITH(find_pairs(g, 0, 2), Catch::StartsWith(second));
+  g[5] = {g[3].x, g[3].y, 0.3};
+  CHECK_THROWS_WITH(find_pairs(g, 0, 1), Catch::StartsWith("grains 3 and 5 have coincident centres"));
+  CHECK_THROWS_WITH(find_pairs(g, 0, 2), Catch::StartsWith("grains 3 and 5 have coincident centres"));
+}
+
 TEST_CASE("CoincidentCentresThrow") {
   const std::vector<Grain> g{{0, 0, 1}, {5, 5, 1}, {0, 0, 0.5}};
   CHECK_THROWS_WITH(find_pairs(g, 0), "grains 0 and 2 have coincident centres (0, 0)");

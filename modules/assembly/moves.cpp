@@ -50,10 +50,11 @@ double closest_approach(const Model& m, const std::vector<double>& u0, const std
   double cx = 0, cy = 0, bx = 0, by = 0;
   for (std::size_t k = 0; k < n; ++k) {
     const double dx = u1[3 * k] - u0[3 * k], dy = u1[3 * k + 1] - u0[3 * k + 1];
-    D = std::max(D, std::hypot(dx, dy));
+    D = std::max(D, dx * dx + dy * dy);  // squared until the end: hypot is slow, and this runs every step
     mid[3 * k] = 0.5 * (u0[3 * k] + u1[3 * k]), mid[3 * k + 1] = 0.5 * (u0[3 * k + 1] + u1[3 * k + 1]);
     cx += m.grains[k].x + mid[3 * k], cy += m.grains[k].y + mid[3 * k + 1], bx += dx, by += dy;
   }
+  D = std::sqrt(D);
   if (n > 0) cx /= n, cy /= n, bx /= n, by /= n;
   double sxx = 0, sxy = 0, syy = 0, dxx = 0, dxy = 0, dyx = 0, dyy = 0;  // covariances about the centroid
   for (std::size_t k = 0; k < n; ++k) {
@@ -73,8 +74,9 @@ double closest_approach(const Model& m, const std::vector<double>& u0, const std
     const double px = m.grains[k].x + mid[3 * k] - cx, py = m.grains[k].y + mid[3 * k + 1] - cy;
     const double ex = u1[3 * k] - u0[3 * k] - bx - (a11 * px + a12 * py);
     const double ey = u1[3 * k + 1] - u0[3 * k + 1] - by - (a21 * px + a22 * py);
-    E = std::max(E, std::hypot(ex, ey)), rmax = std::max(rmax, m.grains[k].radius);
+    E = std::max(E, ex * ex + ey * ey), rmax = std::max(rmax, m.grains[k].radius);
   }
+  E = std::sqrt(E);
   const double t = a11 * a11 + a12 * a12 + a21 * a21 + a22 * a22, dt = a11 * a22 - a12 * a21;
   const double half = 0.5 * std::sqrt(0.5 * (t + std::sqrt(std::max(0.0, t * t - 4 * dt * dt))));  // |A| / 2
   // near_pairs with radii grown by g and relative reach rho finds |p_i - p_j| <= (r_i + r_j + 2 g)(1 + rho).

@@ -8,6 +8,8 @@ module;
 #include <cmath>
 #include <cstddef>
 #include <cstring>
+#include <exception>
+#include <thread>
 #include <filesystem>
 #include <fstream>
 #include <numeric>
@@ -96,7 +98,7 @@ std::vector<Grain> build_grains(const scene::GrainsOptions& options) {
   return options.lattice == scene::Lattice::file ? read_packing(options.file) : build_lattice(options);
 }
 
-std::vector<Pair> find_pairs(const std::vector<Grain>& grains, double contact_tolerance) {
+std::vector<Pair> find_pairs(const std::vector<Grain>& grains, double contact_tolerance, int threads) {
   if (grains.empty()) return {};
   const double reach = 1 + contact_tolerance;
   const auto [xmin, xmax] = std::ranges::minmax(grains | std::views::transform(&Grain::x));
@@ -122,26 +124,57 @@ std::vector<Pair> find_pairs(const std::vector<Grain>& grains, double contact_to
   const auto interacting = [&](int i, int j) {
     const Grain &a = grains[i], &b = grains[j];
     const double dx = b.x - a.x, dy = b.y - a.y, contact = a.radius + b.radius, far = contact * reach;
-    // The square settles all but the pairs within round-off of the reach, for which hypot decides.
-    const double d2 = dx * dx + dy * dy;
-    if (d2 > far * far * (1 + 1e-9) && d2 > 1e-24 * contact * contact * (1 + 1e-9)) return false;
+    // The square settles all but the pairs within round-off of the reach or of coincidence, for
+    // which hypot decides.
+    const double d2 = dx * dx + dy * dy, c2 = contact * contact;
+    if (d2 > far * far * (1 + 1e-9) && d2 > 1e-24 * c2 * (1 + 1e-9)) return false;
+    if (d2 < far * far * (1 - 1e-9) && d2 > 1e-24 * c2 * (1 + 1e-9)) return true;
     const double distance = std::hypot(dx, dy);
     if (distance <= 1e-12 * contact)
       throw SceneError(fmt::format("grains {} and {} have coincident centres ({}, {})", i, j, a.x, a.y));
     return distance <= far;
   };
-  std::vector<Pair> pairs;
-  std::vector<int> partners;
-  for (int i = 0; i < static_cast<int>(grains.size()); ++i) {
-    partners.clear();
-    const int ci = column(grains[i]), cj = row(grains[i]);
-    for (int y = std::max(cj - 1, 0); y <= std::min(cj + 1, ny - 1); ++y)
-      for (int x = std::max(ci - 1, 0); x <= std::min(ci + 1, nx - 1); ++x)
-        for (int s = start[y * nx + x]; s < start[y * nx + x + 1]; ++s)
-          if (order[s] > i && interacting(i, order[s])) partners.push_back(order[s]);
-    std::ranges::sort(partners);
-    for (int j : partners) pairs.push_back({i, j});
+  // Grains i in [from, to): their pairs (i, j > i) in order.
+  const auto search = [&](int from, int to, std::vector<Pair>& pairs) {
+    std::vector<int> partners;
+    for (int i = from; i < to; ++i) {
+      partners.clear();
+      const int ci = column(grains[i]), cj = row(grains[i]);
+      for (int y = std::max(cj - 1, 0); y <= std::min(cj + 1, ny - 1); ++y)
+        for (int x = std::max(ci - 1, 0); x <= std::min(ci + 1, nx - 1); ++x)
+          for (int s = start[y * nx + x]; s < start[y * nx + x + 1]; ++s)
+            if (order[s] > i && interacting(i, order[s])) partners.push_back(order[s]);
+      std::ranges::sort(partners);
+      for (int j : partners) pairs.push_back({i, j});
+    }
+  };
+  const int count = static_cast<int>(grains.size());
+  threads = count >= kParallelPairs ? std::clamp(threads, 1, 2) : 1;
+  if (threads == 1) {
+    std::vector<Pair> pairs;
+    search(0, count, pairs);
+    return pairs;
   }
+  // Two halves of the ids at once, joined in order: the same list as one pass; an error is the one
+  // the first half would have met first.
+  std::vector<Pair> half[2];
+  std::exception_ptr error[2];
+  const auto run = [&](int k) {
+    try {
+      search(k == 0 ? 0 : count / 2, k == 0 ? count / 2 : count, half[k]);
+    } catch (...) {
+      error[k] = std::current_exception();
+    }
+  };
+  std::thread second(run, 1);
+  run(0);
+  second.join();
+  for (const auto& e : error)
+    if (e) std::rethrow_exception(e);
+  std::vector<Pair> pairs;
+  pairs.reserve(half[0].size() + half[1].size());
+  pairs.insert(pairs.end(), half[0].begin(), half[0].end());
+  pairs.insert(pairs.end(), half[1].begin(), half[1].end());
   return pairs;
 }
 

@@ -21,8 +21,10 @@ struct Pair {
 // Throws scene::SceneError naming the file and row on a bad packing file.
 std::vector<Grain> build_grains(const scene::GrainsOptions& options);
 
-// Pairs i<j with |G_j-G_i| <= (r_i+r_j)(1+tolerance), sorted by (i, j). Cell grid: O(n).
-std::vector<Pair> find_pairs(const std::vector<Grain>& grains, double contact_tolerance);
+// Pairs i<j with |G_j-G_i| <= (r_i+r_j)(1+tolerance), sorted by (i, j). Cell grid: O(n); on two
+// threads when asked and there are at least kParallelPairs grains (the same list).
+constexpr int kParallelPairs = 100000;
+std::vector<Pair> find_pairs(const std::vector<Grain>& grains, double contact_tolerance, int threads = 1);
 
 // Ids of the selected grains, ascending. Throws scene::SceneError (naming the selection's line)
 // when the selection is empty or names an id that does not exist.

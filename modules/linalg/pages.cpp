@@ -11,6 +11,7 @@
 #include <sys/mman.h>
 #include <unistd.h>
 #include <SuiteSparse_config.h>
+#include <atomic>
 #include <cstddef>
 #include <cstdint>
 #include <cstdlib>
@@ -51,7 +52,7 @@ struct Pages {
   std::size_t cached_bytes = 0;
   Block warm{nullptr, 0};  // faulted in ahead (lagrain_pages_warm): blocks of warm_min up are cut from its front
 };
-constexpr std::size_t warm_min = std::size_t(512) << 20;
+constexpr std::size_t warm_min = std::size_t(16) << 20;
 constinit Pages pages{};
 
 // malloc's heap on huge pages too (operator new's blocks below big_block, and the C libraries'
@@ -242,18 +243,23 @@ void* ss_realloc(void* p, std::size_t n) {
 }  // namespace
 
 // A fresh page's first touch is the host's work on this project's virtualised machines (0.67 GB/s,
-// 11 GB/s for pages freed a moment before): the sparse solver has `bytes` faulted in on a core that
-// METIS leaves idle, for the factor and its single-precision copy to come (sparse.cpp).
-extern "C" void lagrain_pages_warm(std::size_t bytes) {
+// 11 GB/s for pages freed a moment before): the sparse solver has `bytes` mapped and faulted in, front
+// first, by a thread of idle priority while METIS runs, for the factor and its single-precision copy
+// to come (sparse.cpp). It stops when `stop` is set; the pages it did not reach fault in on use.
+extern "C" void lagrain_pages_warm(std::size_t bytes, const std::atomic<bool>* stop) {
   bytes = (bytes + huge_page - 1) & ~(huge_page - 1);
-  char* p = bytes ? static_cast<char*>(map(bytes)) : nullptr;
+  // Mapped with room to spare, so a block a little larger than the guess still comes from here (the
+  // rest of its pages fault on use); only the guess is touched, so resident memory grows by no more.
+  const std::size_t reserved = bytes + (bytes / 2 & ~(huge_page - 1));
+  char* p = bytes ? static_cast<char*>(map(reserved)) : nullptr;
   if (!p) return;
-  for (std::size_t at = 0; at < bytes; at += 4096) static_cast<volatile char*>(p)[at] = 0;
+  for (std::size_t at = 0; at < bytes && !stop->load(std::memory_order_relaxed); at += huge_page)
+    for (std::size_t page = at; page < at + huge_page; page += 4096) static_cast<volatile char*>(p)[page] = 0;
   Block old{nullptr, 0};
   {
     std::lock_guard lock(pages.mutex);
     old = pages.warm;
-    pages.warm = {p, bytes};
+    pages.warm = {p, reserved};
   }
   if (old.p) munmap(old.p, old.bytes);
 }
@@ -327,6 +333,6 @@ void operator delete(void* p, std::align_val_t, const std::nothrow_t&) noexcept 
 void operator delete[](void* p, std::align_val_t, const std::nothrow_t&) noexcept { big_or_free(p); }
 #else
 extern "C" void lagrain_pages_for_cholmod() {}
-extern "C" void lagrain_pages_warm(std::size_t) {}
+extern "C" void lagrain_pages_warm(std::size_t, const std::atomic<bool>*) {}
 extern "C" void lagrain_pages_cool() {}
 #endif

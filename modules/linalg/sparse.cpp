@@ -4,7 +4,10 @@ module;
 #include <cholmod.h>
 #include <omp.h>
 #include <Eigen/SparseCholesky>
+#include <pthread.h>
+#include <sched.h>
 #include <algorithm>
+#include <atomic>
 #include <chrono>
 #include <cmath>
 #include <cstddef>
@@ -20,7 +23,7 @@ import :tree;
 
 // Defined in pages.cpp, a plain translation unit (the global allocation functions live there).
 extern "C" void lagrain_pages_for_cholmod();
-extern "C" void lagrain_pages_warm(std::size_t bytes);
+extern "C" void lagrain_pages_warm(std::size_t bytes, const std::atomic<bool>* stop);
 extern "C" void lagrain_pages_cool();
 
 namespace lagrain::linalg {
@@ -131,14 +134,24 @@ struct SparseSolver::Impl {
     // and the AMD trial alone took 2 s at 10^6 grains.
     const int methods = common.nmethods, first = common.method[0].ordering;
     std::thread warm;
+    std::atomic<bool> analysed{false};
     if (A.n >= kMetisOnly) common.nmethods = 1, common.method[0].ordering = CHOLMOD_METIS;
-    if (A.n >= kMetisOnly && phase_threads() > 1) {  // a core METIS leaves idle, and no count of one given
+    if (A.n >= kMetisOnly && threads().used > 1) {  // a core METIS may leave idle, and no count of one given
       // The factor and its copy in single precision, ahead: 2D nested dissection fills about
-      // 4.4 n log2 n entries (287 M at 3 10^6 unknowns); a bad guess only costs the idle core.
-      const double entries = 4.4 * A.n * std::log2(double(A.n));
-      warm = std::thread([bytes = std::size_t(entries * (sizeof(double) + sizeof(float)))] { lagrain_pages_warm(bytes); });
+      // 4.4 n log2 n entries, stored in supernodes of about 5.5 n log2 n (287 M and 356 M at 3 10^6
+      // unknowns); and the first factorisation's workspaces and vectors, about 256 bytes an unknown
+      // (750 MiB). A bad guess only costs the idle core. At idle priority, so the pages take only a
+      // core that no other task wants (another process, or this one's writer of the model's
+      // files), and stopped when the analysis ends.
+      const double entries = 5.5 * A.n * std::log2(double(A.n));
+      warm = std::thread([&analysed, bytes = std::size_t(entries * (sizeof(double) + sizeof(float)) + 256.0 * A.n)] {
+        const sched_param idle{};
+        pthread_setschedparam(pthread_self(), SCHED_IDLE, &idle);
+        lagrain_pages_warm(bytes, &analysed);
+      });
     }
     cholmod_factor* L = cholmod_analyze(&s, &common);
+    analysed = true;
     if (warm.joinable()) warm.join();
     common.nmethods = methods, common.method[0].ordering = first;
     if (!L) throw std::runtime_error("CHOLMOD analysis failed (status " + std::to_string(common.status) + ")");

@@ -42,6 +42,38 @@ const Blas& blas() {
   return b;
 }
 
+bool wide_cpu() {
+  static const bool wide = [] {
+    __builtin_cpu_init();
+    return __builtin_cpu_supports("avx2") && __builtin_cpu_supports("fma");
+  }();
+  return wide;
+}
+
+// An update of at most this many multiply-adds is ours, not the BLAS's: the call's overhead and its
+// lock cost more (numeric factorisation at 2.5e5 grains 10% faster; flat from 4e3 to 6e4).
+constexpr long kSmallUpdate = 16384;
+
+// C's lower part (m2 x m1, leading dimension m2) = D D^T's columns 0..m1, D the m2 x ndcol block at Ld.
+[[gnu::always_inline]] inline void small_update(const double* Ld, int ndrow, int ndcol, int m1, int m2, double* C) {
+  for (int j = 0; j < m1; ++j) {
+    double* Cj = C + long(j) * m2;
+    for (int i = j; i < m2; ++i) Cj[i] = 0;
+    for (int k = 0; k < ndcol; ++k) {
+      const double* Dk = Ld + long(k) * ndrow;
+      const double a = Dk[j];
+      for (int i = j; i < m2; ++i) Cj[i] += Dk[i] * a;
+    }
+  }
+}
+void small_update_plain(const double* Ld, int ndrow, int ndcol, int m1, int m2, double* C) {
+  small_update(Ld, ndrow, ndcol, m1, m2, C);
+}
+__attribute__((target("avx2,fma"))) void small_update_wide(const double* Ld, int ndrow, int ndcol, int m1, int m2,
+                                                           double* C) {
+  small_update(Ld, ndrow, ndcol, m1, m2, C);
+}
+
 }  // namespace
 
 Tree::Tree(const Supernodal& L, const SymmetricMatrix& A, bool split) : L_(L) {
@@ -151,8 +183,12 @@ void Tree::update(int d, int qa, int qb, const double* Lx, double* Ls, int k1, i
   const double one = 1, zero = 0;
   const double* Ld = Lx + L_.px[d] + (qa - pdi);
   double* C = w.C.data();
-  B.syrk("L", "N", &m1, &ndcol, &one, Ld, &ndrow, &zero, C, &m2);
-  if (m3 > 0) B.gemm("N", "T", &m3, &m1, &ndcol, &one, Ld + m1, &ndrow, Ld, &ndrow, &zero, C + m1, &m2);
+  if (long(ndcol) * m1 * m2 <= kSmallUpdate) {
+    (wide_cpu() ? small_update_wide : small_update_plain)(Ld, ndrow, ndcol, m1, m2, C);
+  } else {
+    B.syrk("L", "N", &m1, &ndcol, &one, Ld, &ndrow, &zero, C, &m2);
+    if (m3 > 0) B.gemm("N", "T", &m3, &m1, &ndcol, &one, Ld + m1, &ndrow, Ld, &ndrow, &zero, C + m1, &m2);
+  }
   for (int j = 0; j < m1; ++j) {
     double* Lc = Ls + long(L_.rows[qa + j] - k1) * nsrow;
     const double* Cj = C + long(j) * m2;
@@ -329,14 +365,6 @@ void backward_plain(const Supernodal& L, int s, const T* Lx, T* y, T* t) {
 template <class T>
 __attribute__((target("avx2,fma"))) void backward_wide(const Supernodal& L, int s, const T* Lx, T* y, T* t) {
   backward_sweep(L, s, Lx, y, t);
-}
-
-bool wide_cpu() {
-  static const bool wide = [] {
-    __builtin_cpu_init();
-    return __builtin_cpu_supports("avx2") && __builtin_cpu_supports("fma");
-  }();
-  return wide;
 }
 
 }  // namespace
