@@ -331,4 +331,7 @@ bool near_pairs(const Model& m, const std::vector<double>& u, double grow, doubl
                 std::vector<std::array<int, 3>>& out, const std::vector<char>& intact);
 // The centre difference g_j - g_i as (G_j - G_i) + (u_j - u_i), as for pairs (round-off).
 std::array<double, 2> difference(const Model& m, int i, int j, const std::vector<double>& u);
+// Threads for geometry::find_pairs over n grains: the free cores from kParallelPairs up; below, one
+// without reading the machine's load (the contact's search runs at every evaluation).
+inline int pair_threads(std::size_t n) { return n >= geometry::kParallelPairs ? linalg::phase_threads() : 1; }
 }  // namespace lagrain::assembly

@@ -21,7 +21,7 @@ bool near_pairs(const Model& m, const std::vector<double>& u, double grow, doubl
   }
   std::vector<geometry::Pair> found;
   try {
-    found = geometry::find_pairs(at, reach, at.size() >= geometry::kParallelPairs ? linalg::phase_threads() : 1);
+    found = geometry::find_pairs(at, reach, pair_threads(at.size()));
   } catch (const scene::SceneError&) {  // coincident centres
     return false;
   }

@@ -220,8 +220,7 @@ Model build_model(const scene::Scene& scene) {
   Model m;
   m.grains = scene.grains.lattice == scene::Lattice::jammed ? packing::jammed_packing(scene.grains, &m.jammed)
                                                            : geometry::build_grains(scene.grains);
-  m.pairs = geometry::find_pairs(m.grains, scene.grains.contact_tolerance,
-                                 m.grains.size() >= geometry::kParallelPairs ? linalg::phase_threads() : 1);
+  m.pairs = geometry::find_pairs(m.grains, scene.grains.contact_tolerance, pair_threads(m.grains.size()));
   // A jammed packing's edges are its walls: the grains against them, within the bonding tolerance.
   const double wall_gap = scene.grains.lattice == scene::Lattice::jammed ? scene.grains.contact_tolerance : -1;
   const int n = static_cast<int>(m.grains.size());
