@@ -35,6 +35,8 @@ constexpr Baseline baseline[] = {
                                     // iterations plus 586 states (2026-12-22); it takes 1203
     {"shear-heterogeneous", 66},
     {"shear-jammed", 14900},  // linear_solver = "direct" on the jammed packing (issue 28)
+    {"shear-jammed-friction", 74761},  // friction on a jammed packing came later: the rule's count, its own
+                                       // 73 707 corrector iterations plus 1 054 states (2026-12-25); it takes 66 325
     {"shear-hexagonal", 62},
     {"shear-square", 62},
 };

@@ -409,6 +409,34 @@ TEST_CASE("ARigidMotionOfTwoGrainsInContactSlipsNotAtAllAndKeepsItsTangentialFor
   }
 }
 
+TEST_CASE("AContactThatStartsItsIncrementAtTheBoundSlipsOnOrHoldsWithTheSameForce") {
+  // An increment that starts at Coulomb's bound and has not moved: the same force either way; slipping
+  // (no tangential stiffness) by default, its spring where the descent marks it holding; once it
+  // moves on in the slip's direction it slips whatever the mark, and back it sticks.
+  const double ri = 0.5, rj = 0.6, kt = 2, bound = 0.3, dx = 1.05, dy = 0.1;
+  for (const double f0 : {bound, -bound}) {
+    const auto slips = energies::friction(ri, rj, kt, bound, dx, dy, dx, dy, 0, 0, f0);
+    const auto holds = energies::friction(ri, rj, kt, bound, dx, dy, dx, dy, 0, 0, f0, true);
+    CHECK(slips.ft == f0);
+    CHECK(holds.ft == f0);
+    CHECK(slips.slipping);
+    CHECK_FALSE(holds.slipping);
+    CHECK(slips.stiffness == 0.0);
+    CHECK(holds.stiffness == kt);
+    CHECK(slips.work == 0.0);
+    CHECK(holds.work == 0.0);
+    // Turning grain i by dth slips j past i by -rho_i dth: the trial moves by kt rho_i dth.
+    const double rho_i = 0.5 * (ri - rj + std::hypot(dx, dy)), turn = 1e-3 * (f0 > 0 ? 1 : -1);
+    const auto on = energies::friction(ri, rj, kt, bound, dx, dy, dx, dy, turn, 0, f0, true);
+    CHECK(on.slipping);
+    CHECK(on.ft == f0);
+    CHECK(on.work == Approx(bound * rho_i * 1e-3).epsilon(1e-12));
+    const auto back = energies::friction(ri, rj, kt, bound, dx, dy, dx, dy, -turn, 0, f0, true);
+    CHECK_FALSE(back.slipping);
+    CHECK(back.ft == Approx(f0 - kt * rho_i * turn).epsilon(1e-12));
+  }
+}
+
 namespace {
 
 // A block of three bonded grains (3, 4, 5) on a clamped row of three (0, 1, 2), each block grain on its

@@ -103,6 +103,7 @@ void require_no_temporaries(const fs::path& out) {
 void require_same_run(const fs::path& a, const fs::path& b) {
   REQUIRE(read(a / "path.csv") == read(b / "path.csv"));
   REQUIRE(read(a / "model" / "broken.csv") == read(b / "model" / "broken.csv"));
+  REQUIRE(read(a / "descents.csv") == read(b / "descents.csv"));
   std::size_t states = 0;
   for (const auto& e : fs::directory_iterator(a / "states")) {
     INFO(e.path().filename());
@@ -151,6 +152,28 @@ TEST_CASE("AKilledFrictionalRunResumedWritesWhatTheUninterruptedRunWrites") {
   const fs::path out = dir / "killed";
   REQUIRE(WIFSIGNALED(interrupt_run(scene, out, total / 2, SIGKILL)));
   require_whole(out);
+  REQUIRE(app::run(scene.string(), out.string(), {.quiet = true, .resume = true}) == 0);
+  require_same_run(dir / "whole", out);
+}
+
+TEST_CASE("AKilledFrictionalJammedPackingResumedThroughItsDescentsWritesWhatTheUninterruptedRunWrites") {
+  // gallery/shear-jammed-friction.toml to lambda = 0.2: failures and steps by descent, whose every
+  // kept step is an increment of the friction law, before and after the kill.
+  std::string text = read(LAGRAIN_SOURCE_DIR "/gallery/shear-jammed-friction.toml");
+  const std::size_t path = text.find("[path]\n");
+  REQUIRE(path != std::string::npos);
+  text.insert(path + 7, "lambda_end = 0.2\n");
+  const fs::path dir = testing::scratch("resume-jammed-mu"), scene = dir / "scene.toml";
+  fs::remove_all(dir);
+  fs::create_directories(dir);
+  std::ofstream(scene) << text;
+  REQUIRE(app::run(scene.string(), (dir / "whole").string(), {.quiet = true}) == 0);
+  const int total = lines(dir / "whole" / "path.csv") - 1;
+  REQUIRE(lines(dir / "whole" / "descents.csv") > 4);
+  const fs::path out = dir / "killed";
+  REQUIRE(WIFSIGNALED(interrupt_run(scene, out, total / 2, SIGKILL)));
+  require_whole(out);
+  REQUIRE(lines(out / "descents.csv") > 1);  // some descents before the kill, more after it
   REQUIRE(app::run(scene.string(), out.string(), {.quiet = true, .resume = true}) == 0);
   require_same_run(dir / "whole", out);
 }

@@ -312,6 +312,36 @@ void recheck(const fs::path& out, double k, int inertia_every, bool unpinned = f
   for (const auto& e : fs::recursive_directory_iterator(out)) REQUIRE(e.path().extension() != ".tmp");
 }
 
+// The books on the smooth stretches, of 10 or more steps without failures and without steps reached by
+// descent or a snap (descents.csv: the prescribed grains move at once, the rest follows by a damped
+// descent whose losses no reaction accounts for): the work of the prescribed motion (the reaction's
+// trapezoid over lambda) is the stored energy's change plus the dissipated work's, to 1%.
+// Returns how many stretches were checked.
+int balanced_stretches(const fs::path& out) {
+  const auto path = read_csv(out / "path.csv");
+  std::set<int> failing;  // the steps that end a stretch
+  for (const auto& b : read_csv(out / "model" / "broken.csv")) failing.insert(std::stoi(b.at("step")));
+  for (const auto& d : read_csv(out / "descents.csv")) failing.insert(std::stoi(d.at("step")));
+  int stretches = 0;
+  for (std::size_t r = 1, from = 0; r < path.size(); ++r) {
+    const bool cut = failing.count(std::stoi(path[r].at("step"))) > 0 || r + 1 == path.size();
+    if (!cut) continue;
+    const std::size_t to = failing.count(std::stoi(path[r].at("step"))) ? r - 1 : r;
+    if (to >= from + 10) {
+      double work = 0;
+      for (std::size_t q = from + 1; q <= to; ++q)
+        work += 0.5 * (num(path[q], "reaction") + num(path[q - 1], "reaction")) * (num(path[q], "lambda") - num(path[q - 1], "lambda"));
+      const double books = num(path[to], "energy") - num(path[from], "energy") + num(path[to], "dissipated") -
+                           num(path[from], "dissipated");
+      INFO("steps " << from << " to " << to);
+      CHECK(books == Approx(work).epsilon(0.01));
+      ++stretches;
+    }
+    from = r;
+  }
+  return stretches;
+}
+
 }  // namespace
 
 TEST_CASE("RunFolderStatesAreEquilibriaOfTheModelItDescribes") {
@@ -421,29 +451,7 @@ TEST_CASE("AFrictionalJammedBandStaysAnEquilibriumOfIntactPairsAndItsWrittenCoul
   CHECK(num(path.back(), "reaction") > 2 * num(path0.back(), "reaction"));
   CHECK(num(path.back(), "dissipated") > 0);
   CHECK(num(path0.back(), "dissipated") == 0);
-  // The books on stretches without failures: the work of the prescribed motion (the reaction's
-  // trapezoid over lambda) is the stored energy's change plus the dissipated work's, to 1%.
-  const auto broken = read_csv(out / "model" / "broken.csv");
-  std::set<int> failing;
-  for (const auto& b : broken) failing.insert(std::stoi(b.at("step")));
-  int stretches = 0;
-  for (std::size_t r = 1, from = 0; r < path.size(); ++r) {
-    const bool cut = failing.count(std::stoi(path[r].at("step"))) > 0 || r + 1 == path.size();
-    if (!cut) continue;
-    const std::size_t to = failing.count(std::stoi(path[r].at("step"))) ? r - 1 : r;
-    if (to >= from + 10) {
-      double work = 0;
-      for (std::size_t q = from + 1; q <= to; ++q)
-        work += 0.5 * (num(path[q], "reaction") + num(path[q - 1], "reaction")) * (num(path[q], "lambda") - num(path[q - 1], "lambda"));
-      const double books = num(path[to], "energy") - num(path[from], "energy") + num(path[to], "dissipated") -
-                           num(path[from], "dissipated");
-      INFO("steps " << from << " to " << to);
-      CHECK(books == Approx(work).epsilon(0.01));
-      ++stretches;
-    }
-    from = r;
-  }
-  CHECK(stretches >= 2);
+  CHECK(balanced_stretches(out) >= 2);
   recheck(out, 1.0, 1, false, 0.5, 1.0);
 }
 
@@ -456,20 +464,28 @@ TEST_CASE("TheGalleryShearBandStaysAnEquilibriumOfIntactPairsAndContacts") {
 }
 
 
-TEST_CASE("TheJammedPackingWithFrictionPastFailuresWithoutANearbyEquilibriumStaysAnEquilibrium") {
-  // gallery/shear-jammed.toml with friction = 0.5 to lambda = 0.25: from 0.14 on, failures' stiffness
-  // ramps stall and the damped descent, judged by the residual's work, finds the state each time;
-  // every state an equilibrium of the intact pairs plus the written Coulomb forces and their moments.
-  std::string text = testing::read(LAGRAIN_SOURCE_DIR "/gallery/shear-jammed.toml");
-  const std::size_t path = text.find("[path]\n");
-  REQUIRE(path != std::string::npos);
-  text.insert(path + 7, "lambda_end = 0.25\n");
-  const auto scene = write_scene("jammed-mu", text + "\n[contact]\nfriction = 0.5\n");
-  const fs::path out = scene.parent_path() / "jammed-mu-out";
-  fs::remove_all(out);
-  REQUIRE(app::run(scene.string(), out.string(), {.frames = false, .quiet = true}) == 0);
-  REQUIRE(num(read_csv(out / "path.csv").back(), "lambda") == 0.25);
+TEST_CASE("TheGalleryFrictionalJammedPackingReachesTheEndAsAnEquilibriumOfItsCoulombForces") {
+  // gallery/shear-jammed-friction.toml: a generated jammed packing sheared through failure with
+  // friction = 0.5. Past failures' folds and kinks of stick and slip the damped descent finds each
+  // state (each of its steps an increment of the law); every state an equilibrium of the intact pairs
+  // plus the written Coulomb forces and their moments, within the bound and some at it; a residual
+  // reaction above the same packing's without friction. Not its energy books: on 7 of its 23
+  // stretches between failures and descents they miss by 1.5-13% (docs/model.md, Friction, "What
+  // holds"); the frictional band above checks them.
+  const std::string text = testing::read(LAGRAIN_SOURCE_DIR "/gallery/shear-jammed-friction.toml");
+  const std::size_t at = text.find("\n[contact]\nfriction = 0.5\n");
+  REQUIRE(at != std::string::npos);
+  const auto plain = write_scene("jammed-mu0", text.substr(0, at + 1));
+  const fs::path out = testing::scratch("run-folder") / "jammed-mu-out", out0 = plain.parent_path() / "jammed-mu0-out";
+  fs::remove_all(out), fs::remove_all(out0);
+  REQUIRE(app::run(LAGRAIN_SOURCE_DIR "/gallery/shear-jammed-friction.toml", out.string(), {.frames = false, .quiet = true}) == 0);
+  REQUIRE(app::run(plain.string(), out0.string(), {.frames = false, .quiet = true}) == 0);
+  const auto path = read_csv(out / "path.csv"), path0 = read_csv(out0 / "path.csv");
+  REQUIRE(num(path.back(), "lambda") == 1.0);
+  REQUIRE(num(path0.back(), "dissipated") == 0);
   REQUIRE(read_csv(out / "model" / "broken.csv").size() >= 40);
+  REQUIRE(read_csv(out / "descents.csv").size() >= 1);  // the descent is what this checks
+  CHECK(num(path.back(), "reaction") > 2 * num(path0.back(), "reaction"));
   recheck(out, 1.0, 1, false, 0.5, 1.0);
 }
 
@@ -614,11 +630,16 @@ TEST_CASE("RunFoldersNamedInLAGRAIN_RECHECKAreEquilibriaOfTheModelTheyDescribe",
   // Not part of the suite: `LAGRAIN_RECHECK=DIR1:DIR2 build/lagrain_tests "[.recheck]"` applies the
   // re-check above (contact stiffness 1, dense inertia at every 25th state and the last) to run folders
   // of one's own, such as those `tools/survey-packings` writes (docs/model.md, Snaps).
+  // LAGRAIN_RECHECK_FRICTION=mu re-checks them as frictional runs (tangential stiffness 1, the
+  // default's), with their energy books on stretches without failures.
   const char* dirs = std::getenv("LAGRAIN_RECHECK");
   REQUIRE(dirs != nullptr);
+  const char* friction = std::getenv("LAGRAIN_RECHECK_FRICTION");
+  const double mu = friction ? std::stod(friction) : 0.0;
   std::stringstream list(dirs);
   for (std::string d; std::getline(list, d, ':');) {
     INFO("run folder " << d);
-    recheck(d, 1.0, 25);
+    recheck(d, 1.0, 25, false, mu, mu > 0 ? 1.0 : 0.0);
+    if (mu > 0) CHECK(balanced_stretches(d) >= 1);
   }
 }

@@ -104,6 +104,10 @@ struct Friction {
   double ft = 0;     // force on j along t
   double dx = 0, dy = 0, rot_i = 0, rot_j = 0;
   bool slipping = false;
+  // At the bound where its increment starts, it sticks until it slips on: the same force, K_ff its
+  // spring (the kink's stiffer side). Set only by a damped descent, for a contact whose slip one of its
+  // refused steps reversed, and kept through the descent's later increments; never path state.
+  bool holds = false;
 };
 struct FrictionState {
   std::vector<Friction> contacts;  // every active contact, sorted by (i, j)

@@ -178,7 +178,7 @@ const Friction* started(const FrictionState* start, int i, int j) {
 energies::FrictionForce friction_at(const Model& m, const Friction& f, int i, int j, const std::array<double, 2>& d,
                                     const std::vector<double>& u, double normal_force) {
   return energies::friction(m.grains[i].radius, m.grains[j].radius, m.tangential_stiffness, m.friction * normal_force,
-                            d[0], d[1], f.dx, f.dy, u[3 * i + 2] - f.rot_i, u[3 * j + 2] - f.rot_j, f.ft);
+                            d[0], d[1], f.dx, f.dy, u[3 * i + 2] - f.rot_i, u[3 * j + 2] - f.rot_j, f.ft, f.holds);
 }
 
 }  // namespace
@@ -237,13 +237,13 @@ void Assembler::add_contacts(const std::vector<double>& u, bool want_matrix, Eva
     if (want_matrix) scatter(dof, 4, H.data());
     sticks_.push_back(0);
     if (!frictional) continue;
-    Friction now{i, j, 0, d[0], d[1], u[3 * i + 2], u[3 * j + 2], false};
+    Friction now{i, j, 0, d[0], d[1], u[3 * i + 2], u[3 * j + 2], false, false};
     const Friction* f = started(friction_start_, i, j);
     Friction closing;  // a contact that closes in this increment: from f_t = 0 where the increment began
     if (!f && friction_start_ && friction_start_->u.size() == u.size()) {
       const auto& u0 = friction_start_->u;
       const auto d0 = difference(m, i, j, u0);
-      closing = {i, j, 0, d0[0], d0[1], u0[3 * i + 2], u0[3 * j + 2], false};
+      closing = {i, j, 0, d0[0], d0[1], u0[3 * i + 2], u0[3 * j + 2], false, false};
       f = &closing;
     }
     if (f) {

@@ -206,10 +206,7 @@ void Tracer::keep(Solved& s) {
   if (m_.friction > 0) {
     const bool touching = ev_.contacts > 0;  // without contacts there is nothing to commit or evaluate again
     if (touching) evaluate(s.x);
-    auto state = std::make_shared<assembly::FrictionState>(asm_->friction_state());
-    state->u = s.x.u;
-    s.x.friction = std::move(state);
-    if (touching) evaluate(s.x);
+    restart_friction(s.x, touching);
   }
   s.slipping = ev_.slipping;
   s.load_displacement = load_displacement(m_, s.x.u);
@@ -224,6 +221,14 @@ void Tracer::keep(Solved& s) {
   s.signature = asm_->contact_signature();
   s.pin_causes.clear();
   for (const auto c : asm_->pin_causes()) s.pin_causes.push_back(static_cast<char>(c));
+}
+
+void Tracer::restart_friction(Point& x, bool touching, const assembly::FrictionState* held) {
+  auto state = std::make_shared<assembly::FrictionState>(asm_->friction_state());
+  state->u = x.u;
+  if (held) hold_where(*state, *held, true);
+  x.friction = std::move(state);
+  if (touching) evaluate(x);
 }
 
 double Tracer::lambda_scale(double lambda) const {

@@ -32,6 +32,17 @@ linalg::SymmetricMatrix shifted(linalg::SymmetricMatrix K, double mu, const std:
 }
 }  // namespace
 
+bool hold_where(assembly::FrictionState& start, const assembly::FrictionState& other, bool held) {
+  bool any = false;
+  for (auto& c : start.contacts) {
+    if (!c.slipping || c.holds) continue;
+    const auto at = std::lower_bound(other.contacts.begin(), other.contacts.end(), c,
+                                     [](const auto& a, const auto& b) { return a.i < b.i || (a.i == b.i && a.j < b.j); });
+    if (at != other.contacts.end() && at->i == c.i && at->j == c.j && (held ? at->holds : !at->slipping)) c.holds = any = true;
+  }
+  return any;
+}
+
 // The most loaded pair that can still fail at u; with `hits`, also every pair at >= at_least.
 Overload Tracer::overload(const std::vector<double>& u, std::vector<Overload>* hits, double at_least) const {
   Overload worst;
@@ -122,22 +133,43 @@ bool Tracer::settle(Solved& cur, Tangent& t0, std::string& why) {
 
 // Contact (issue 11): past a fold of a failure's ramp there is no equilibrium nearby (a piece
 // resting on contacts snaps). Descends the potential at fixed lambda to the next stable state:
-// steps -(K_ff + mu W)^-1 r, kept when Pi does not grow, mu quartered after each kept step and
-// quadrupled after each refused one (Levenberg-Marquardt), so the end is Newton's.
-// Friction: plus the work its slip since the increment's start dissipates (the incremental potential).
+// steps -(K_ff + mu W)^-1 r, kept when Pi does not grow, mu quartered (with friction halved) after
+// each kept step and quadrupled after each refused one (Levenberg-Marquardt), so the end is Newton's.
+// Friction: Pi of an increment adds the work its slip since the increment's start dissipates, and
+// each kept step of the descent ends an increment (the snap's history, as an overdamped DEM has it):
+// the next starts there, where Pi's slope is the residual exactly, so that every damped step short
+// enough lowers it, and Pi plus the work dissipated falls from step to step. The caller's increment
+// to x (a jump of the prescribed grains, a kick, a ramp) ends at x, so that the first step is one too.
 double Tracer::potential(const Point& x) const {
   return ev_.energy() + ev_.friction_work - x.lambda * load_displacement(m_, x.u);
 }
 
 bool Tracer::descend(Point& x, int& iterations, std::vector<double>& history) {
   if (!evaluate(x) || m_.free() == 0) return false;
+  const bool frictional = m_.friction > 0;
+  if (frictional) restart_friction(x, ev_.contacts > 0);
   double pi = potential(x), rel = ev_.relative_residual();
   std::uint64_t signature = asm_->contact_signature();
   double mu = 1e-2 * scaled_diagonal(asm_->matrix(), weight_) / asm_->matrix().n;
+  const auto take = [&](Point& to) {  // to, evaluated, is the descent's next point
+    const auto before = std::move(x.friction);
+    x = std::move(to);
+    if (frictional) restart_friction(x, ev_.contacts > 0, before.get());
+    pi = potential(x), rel = ev_.relative_residual();
+    signature = asm_->contact_signature();
+    ++iterations;
+  };
   // A snap can carry a piece far, across many contacts: the budget renews while Pi keeps falling.
-  double mark = pi;
+  // With friction the piece creeps as it slides, and its release is small beside Pi: the budget
+  // renews too while that release goes on, or the residual halves.
+  double mark = pi, mark_rel = rel;
+  const double pi_start = pi;
+  std::vector<double> r_x;  // friction: the residual at x
+  assembly::FrictionState trial;  // friction: the state a step reached
   for (int it = 0, last = 0; it - last < descent_iterations && it < descent_limit; ++it) {
     if (pi < mark - descent_progress * std::abs(mark)) mark = pi, last = it;
+    if (frictional && pi < mark - descent_progress * (pi_start - pi)) mark = pi, last = it;
+    if (frictional && rel < 0.5 * mark_rel) mark_rel = rel, last = it;
     history.push_back(rel);
     if (rel <= o_.tolerance) return true;
     if (factorize(shifted(asm_->matrix(), mu, weight_), Refactor::descent, true) != linalg::FactorStatus::positive_definite) {
@@ -151,29 +183,27 @@ bool Tracer::descend(Point& x, int& iterations, std::vector<double>& history) {
     Point y = x;
     for (int f = 0; f < m_.free(); ++f) y.u[m_.free_dofs[f]] += du_[f];
     ++summary_.iterations;
-    // Friction is not conservative: Pi of the increment is not the residual's potential, and its
-    // minimum is not the equilibrium. There the change of Pi is measured by the residual's work along
-    // the step (the trapezoid of r . du, exact to third order for a gradient).
-    const bool frictional = m_.friction > 0 && ev_.contacts > 0;
-    if (frictional) r_start_ = ev_.residual;
-    const auto change = [&](const Point& to) {  // of Pi from x, after evaluate(to)
-      if (!frictional) return potential(to) - pi;
+    if (frictional) r_x = ev_.residual;
+    // Friction: Pi's change along a step to `to` (evaluated) by the trapezoid of r . du, exact to third
+    // order where Pi's slope is r (x starts its increment) and free of Pi's round-off.
+    const auto work = [&](const Point& to) {
       double w = 0;
-      for (int f = 0; f < m_.free(); ++f)
-        w += 0.5 * (r_start_[f] + ev_.residual[f]) * (to.u[m_.free_dofs[f]] - x.u[m_.free_dofs[f]]);
+      for (int f = 0; f < m_.free(); ++f) w += 0.5 * (r_x[f] + ev_.residual[f]) * (to.u[m_.free_dofs[f]] - x.u[m_.free_dofs[f]]);
       return w;
     };
     // A grain that would pass through another on the way is a step too long, as on the path.
     const bool finite = (!m_.contact || assembly::closest_approach(m_, x.u, y.u) >= assembly::closest_allowed) && evaluate(y);
-    // Without friction Pi itself decides; with it the sign of the work (pi + a tiny work is pi).
-    const double dpi = finite ? change(y) : INFINITY, rel_y = finite ? ev_.relative_residual() : INFINITY;
-    const double pi_y = !finite ? INFINITY : frictional ? pi + dpi : potential(y);
-    const bool lower = frictional ? dpi < 0 : pi_y < pi;
-    // Near the minimum Pi changes below its own round-off: a smaller residual decides there.
-    if (finite && (lower || (rel_y < rel && pi_y <= pi + 1e-12 * std::abs(pi)))) {
-      x = std::move(y), pi = pi_y, rel = rel_y, mu *= 0.25;
-      signature = asm_->contact_signature();
-      ++iterations;
+    if (frictional && finite) trial = asm_->friction_state();
+    const double pi_y = finite ? potential(y) : INFINITY, rel_y = finite ? ev_.relative_residual() : INFINITY;
+    // Near the minimum Pi changes below its own round-off: a smaller residual decides there (with
+    // friction, the work along the step).
+    const double noise = 1e-12 * std::abs(pi);
+    const auto lowers = [&](const Point& to, double pi_to) {  // after evaluate(to)
+      return frictional ? pi_to < pi - noise || (pi_to <= pi + noise && work(to) < 0) : pi_to < pi;
+    };
+    if (finite && (lowers(y, pi_y) || (!frictional && rel_y < rel && pi_y <= pi + noise))) {
+      mu *= frictional ? descent_relax_friction : descent_relax;
+      take(y);
       continue;
     }
     // A step refused across a kink of contact: the smooth piece's model holds up to the first contact
@@ -184,12 +214,20 @@ bool Tracer::descend(Point& x, int& iterations, std::vector<double>& history) {
       Point z = x;
       const double cut = std::min(1.0, t * (1 + 1e-9));
       for (int f = 0; f < m_.free(); ++f) z.u[m_.free_dofs[f]] += cut * du_[f];
-      if (t < 1 && evaluate(z) && change(z) < 0) {
-        pi = frictional ? pi + change(z) : potential(z), rel = ev_.relative_residual(), x = std::move(z);
-        signature = asm_->contact_signature();
-        ++iterations;
+      if (t < 1 && evaluate(z) && lowers(z, potential(z))) {
+        take(z);
         continue;
       }
+    }
+    // Friction: contacts at the bound whose slip the refused step reversed hold in the next model
+    // (K_ff their spring, the side of the kink the step went to), at the same damping, and in the
+    // descent's later increments wherever they start at the bound again.
+    if (auto start = frictional && finite ? std::make_shared<assembly::FrictionState>(*x.friction) : nullptr;
+        start && hold_where(*start, trial, false)) {
+      x.friction = std::move(start);
+      evaluate(x);
+      signature = asm_->contact_signature();
+      continue;
     }
     mu *= 4;
     evaluate(x);

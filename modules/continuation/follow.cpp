@@ -215,6 +215,7 @@ bool Tracer::descent_step(Solved& s0, Loop& loop, std::optional<Summary>& end) {
     }
   }
   s1.landed = s1.landed && !failing;
+  s1.reached = snapped ? Reached::snap : Reached::descent;
   s1.singular = factorize(Refactor::equilibrium) == linalg::FactorStatus::singular;
   s1.negative = negative_;
   oriented_tangent(s1, loop.t0);
@@ -343,6 +344,7 @@ bool Tracer::record(const Solved& sv, Event event, double ds, const char* branch
   s.residual = sv.residual;
   s.negative_eigenvalues = sv.negative;
   s.event = event;
+  s.reached = sv.reached;
   arc_ += ds;
   s.arc_length = arc_;
   s.dlambda_ds = sv.t.lambda;

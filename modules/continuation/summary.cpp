@@ -23,6 +23,14 @@ const char* event_name(Event e) {
   }
 }
 
+const char* reached_name(Reached r) {
+  switch (r) {
+    case Reached::descent: return "descent";
+    case Reached::snap: return "snap";
+    default: return "path";
+  }
+}
+
 const char* termination_name(Termination t) {
   switch (t) {
     case Termination::reached_end: return "reached lambda_end";

@@ -76,9 +76,13 @@ inline constexpr double snap_kick = 0.1;
 inline constexpr int shift_bisections = 12;
 // A descent gives up after this many iterations without progress,
 inline constexpr int descent_iterations = 400;
-// ... counted from the last iteration that lowered Pi by descent_progress of itself; at most descent_limit in all.
+// ... counted from the last iteration that lowered Pi by descent_progress of itself (with friction
+// also: of what the descent has released so far, or halved the residual); at most descent_limit in all.
 inline constexpr double descent_progress = 0.01;
 inline constexpr int descent_limit = 4000;
+// The damping of a descent is quartered after a kept step; with friction only halved (a gentler
+// return to Newton's step, which across the kinks of stick and slip alternates with refusals).
+inline constexpr double descent_relax = 0.25, descent_relax_friction = 0.5;
 // A step across a kink of contact whose inertia or lambda direction changed is halved down to this
 // (relative to `step`) before the change is taken for the kink's rather than a critical point's.
 inline constexpr double kink_resolution = 1e-3;
@@ -131,6 +135,7 @@ struct Solved {
   int negative = 0;         // negative eigenvalues of K_ff (not counting zero ones)
   bool singular = false;    // K_ff singular to working precision
   bool landed = false;      // lambda == lambda_end exactly
+  Reached reached = Reached::path;  // by descent or a snap at fixed lambda (descent_step)
   double stretch = 0, bend = 0, slide = 0, reaction = 0, residual = 0;
   double reference = 0;     // the residual's reference force (Evaluation::reference_norm)
   double contact = 0;       // contact energy (issue 11)
@@ -146,6 +151,10 @@ struct Solved {
 };
 
 inline int sign(double v) { return v > 0 ? 1 : v < 0 ? -1 : 0; }
+
+// Friction: marks as holding (assembly::Friction::holds) each contact of `start` that starts at the
+// bound and, in `other`, holds (held = true) or sticks (held = false); says whether any was new.
+bool hold_where(assembly::FrictionState& start, const assembly::FrictionState& other, bool held);
 
 // Regula falsi with the Illinois modification over the step length sigma in [a, b], whose ends lie
 // on either side of a root of f (root.cpp). The one root finder of the path: folds, bifurcations
@@ -209,6 +218,10 @@ class Tracer {
   double nearest_eigenvalue(const Point& x, std::vector<double>& mode);
   double largest_entry() const;  // max |K_ff| of the current matrix
   void keep(Solved& s);
+  // Friction: x (evaluated there) becomes where its own increment starts; evaluated again from there
+  // when it touches anything. `held`: its contacts that hold (assembly::Friction::holds) still hold
+  // where they start at the bound again (a damped descent's increments).
+  void restart_friction(Point& x, bool touching, const assembly::FrictionState* held = nullptr);
   double lambda_scale(double lambda) const;
   Summary finish(Termination t, std::string message);
   Summary stopped(const Solved& s);
@@ -253,6 +266,7 @@ class Tracer {
   Solved locate_failure(const Solved& s0, const Tangent& t0, double ds, Solved s1);
   bool settle(Solved& cur, Tangent& t0, std::string& why);
   bool descend(Point& x, int& iterations, std::vector<double>& history);
+
   bool snap(const Solved& s0, const Tangent& t0, Solved& out, bool& held);
   double negative_mode(const Point& x, std::vector<double>& mode);
   double potential(const Point& x) const;
@@ -290,7 +304,6 @@ class Tracer {
   const int dir_;
   std::vector<char> active_;  // per pair: not failed
   std::vector<double> weight_, rhs_, du_, mode_;
-  std::vector<double> r_start_;  // descend with friction: the residual where a damped step starts
   // add_couplings: Z = K^-1 U and the LU of I + V^T Z of the slipping couplings, for one factorisation
   // (number `factor`) at one evaluation.
   struct Woodbury {

@@ -15,6 +15,10 @@ export namespace lagrain::continuation {
 
 enum class Event { none, limit, bifurcation, failure };
 const char* event_name(Event e);
+// How a step was reached: by the path's corrector, or at fixed lambda by descent past a kink of
+// contact the path could not follow, or by a snap of an unstable state (descents.csv).
+enum class Reached { path, descent, snap };
+const char* reached_name(Reached r);
 
 // One converged equilibrium.
 struct Step {
@@ -29,6 +33,7 @@ struct Step {
   double residual = 0;                      // relative residual |r_f| / max(|s_p|, |lambda f|, tiny)
   int negative_eigenvalues = 0;             // inertia of K_ff (zero eigenvalues not counted)
   Event event = Event::none;
+  Reached reached = Reached::path;
   double arc_length = 0;                    // cumulative, in the scaled norm (see docs/model.md)
   double dlambda_ds = 0;                    // lambda component of the unit tangent
   std::vector<double> tangent;              // its free components du_f/ds (model.free_dofs order)

@@ -95,7 +95,8 @@ inline void contact_apply(double ri, double rj, double k, double dx, double dy, 
 // is the work the slip dissipates. The force acts at the contact point: on the unknowns
 // (x_i, y_i, x_j, y_j, th_i, th_j) the residual gains -f_t a, a = (-t, t, -rho_i, -rho_j), and the
 // matrix stiffness a a^T: k_t sticking, 0 slipping (the increment's tangent with bound and
-// direction held: docs/model.md, "Friction").
+// direction held: docs/model.md, "Friction"). With `holds`, a trial exactly at the bound (an increment
+// that starts there and has not moved) sticks: the same force, stiffness k_t.
 struct FrictionForce {
   double ft = 0;           // tangential force on j along t
   bool slipping = false;   // at the bound
@@ -106,7 +107,7 @@ struct FrictionForce {
 };
 
 inline FrictionForce friction(double ri, double rj, double kt, double bound, double dx, double dy, double dx0,
-                              double dy0, double dth_i, double dth_j, double f_start) {
+                              double dy0, double dth_i, double dth_j, double f_start, bool holds = false) {
   FrictionForce out;
   const double L = std::hypot(dx, dy);
   if (!(L > 0)) return out;
@@ -117,7 +118,7 @@ inline FrictionForce friction(double ri, double rj, double kt, double bound, dou
   const double trial = f_start - kt * slip;
   out.a = {-tx, -ty, tx, ty, -rho_i, -rho_j};
   out.tilt = alpha - 0.5 * (dth_i + dth_j);
-  if (std::abs(trial) < bound) {
+  if (std::abs(trial) < bound || (holds && std::abs(trial) == bound)) {
     out.ft = trial, out.stiffness = kt;
   } else {
     out.ft = std::copysign(bound, trial), out.slipping = true;

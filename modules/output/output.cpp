@@ -63,9 +63,11 @@ RunWriter::RunWriter(const fs::path& dir, const assembly::Model& model, const st
   path_csv_ = "step,lambda,energy,stretch,bend,slide,reaction,iterations,residual,negative_eigenvalues,event,"
               "load_displacement,contacts,contact,dissipated\n";
   broken_csv_ = "pair,step,lambda,criterion\n";
-  background_.submit([this, p = path_csv_, b = broken_csv_] {
+  descents_csv_ = "step,lambda,kind\n";
+  background_.submit([this, p = path_csv_, b = broken_csv_, d = descents_csv_] {
     io::write_atomic(dir_ / "path.csv", p);
     io::write_atomic(dir_ / "model" / "broken.csv", b);
+    io::write_atomic(dir_ / "descents.csv", d);
   });
 }
 
@@ -161,6 +163,10 @@ void RunWriter::add(const continuation::Step& s) {
       broken_csv_ += fmt::format("{},{},{},{}\n", s.broken[k], s.step, number(s.lambda), s.criteria[k]);
     background_.submit([this, b = broken_csv_] { io::write_atomic(dir_ / "model" / "broken.csv", b); });
   }
+  if (s.reached != continuation::Reached::path) {
+    descents_csv_ += fmt::format("{},{},{}\n", s.step, number(s.lambda), continuation::reached_name(s.reached));
+    background_.submit([this, d = descents_csv_] { io::write_atomic(dir_ / "descents.csv", d); });
+  }
 }
 
 void RunWriter::finish(const continuation::Summary& summary) {
@@ -193,6 +199,9 @@ RunWriter::RunWriter(const fs::path& dir, const assembly::Model& model, int from
   io::remove_temporaries(dir);  // a kill between a write and its rename leaves FILE.tmp
   path_csv_ = rows_before(io::read_all(dir / "path.csv"), from, 0);
   broken_csv_ = rows_before(io::read_all(dir / "model" / "broken.csv"), from, 1);
+  // (a folder written before descents.csv existed has none: its steps before `from` are not marked)
+  descents_csv_ = fs::exists(dir / "descents.csv") ? rows_before(io::read_all(dir / "descents.csv"), from, 0)
+                                                   : std::string("step,lambda,kind\n");
   broken_.assign(model.pairs.size(), 0);  // the pairs failed before `from`
   std::istringstream rows(broken_csv_);
   std::string row;
@@ -200,6 +209,7 @@ RunWriter::RunWriter(const fs::path& dir, const assembly::Model& model, int from
   while (std::getline(rows, row)) broken_.at(std::stoul(row.substr(0, row.find(',')))) = 1;
   io::write_atomic(dir / "path.csv", path_csv_);
   io::write_atomic(dir / "model" / "broken.csv", broken_csv_);
+  io::write_atomic(dir / "descents.csv", descents_csv_);
 }
 
 State read_state(const fs::path& file) {

@@ -55,7 +55,7 @@ class RunWriter {
   std::filesystem::path dir_;
   void write_model(const std::string& scene_text) const;  // model/*.csv and scene.toml
   const assembly::Model& model_;
-  std::string path_csv_, broken_csv_;
+  std::string path_csv_, broken_csv_, descents_csv_;
   std::vector<std::uint8_t> broken_;  // per pair: 1 once failed, as of the last state added
   io::Background background_;  // last: its jobs (which use the members above) end first
 };
